@@ -50,6 +50,19 @@ find_package(Threads REQUIRED)
 # Repo root on the include path: code includes "common/x.h", "builder/y.h".
 include_directories(${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 
+# Every <folder>/<name>_main.cpp becomes bin/mavloc-<name> (underscores in
+# <name> become dashes), linked to the given libraries.
+function(mavloc_add_programs folder)
+  file(GLOB mains CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${folder}/*_main.cpp)
+  foreach(src IN LISTS mains)
+    get_filename_component(base ${src} NAME_WE)
+    string(REGEX REPLACE "_main$" "" base ${base})
+    string(REPLACE "_" "-" base ${base})
+    add_executable(mavloc-${base} ${src})
+    target_link_libraries(mavloc-${base} PRIVATE ${ARGN})
+  endforeach()
+endfunction()
+
 add_subdirectory(schemas)
 add_subdirectory(common)
 add_subdirectory(builder)

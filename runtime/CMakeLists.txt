@@ -13,3 +13,4 @@ endif()
 target_link_libraries(mavloc_runtime ${kind}
   mavloc_common opencv_core opencv_imgproc opencv_features2d opencv_calib3d opencv_flann
   opencv_imgcodecs opencv_videoio PkgConfig::LIBV4L2 Threads::Threads)
+mavloc_add_programs(runtime mavloc_runtime)

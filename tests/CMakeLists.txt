@@ -8,7 +8,7 @@ file(GLOB MAVLOC_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_te
 foreach(src IN LISTS MAVLOC_TEST_SOURCES)
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
-  target_link_libraries(${name} PRIVATE mavloc_common mavloc_runtime mavloc_builder GTest::gtest GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE mavloc_tools GTest::gtest GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
     MAVLOC_SOURCE_DIR="${CMAKE_SOURCE_DIR}" MAVLOC_SHARED_DIR="${MAVLOC_SHARED_DIR}"
     MAVLOC_BIN_DIR="${CMAKE_BINARY_DIR}/bin")

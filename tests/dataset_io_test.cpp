@@ -304,3 +304,15 @@ TEST(DatasetInfo, RoundTripAndCrsCheck) {
 
 }  // namespace
 }  // namespace mavloc
+
+namespace mavloc {
+namespace {
+TEST(FirmwareConfig, ArDroneCameraParses) {
+  const CameraInfo c = ReadCameraYaml(std::string(MAVLOC_SOURCE_DIR) + "/firmware_cfg/cameras/ardrone2_front.yaml");
+  EXPECT_EQ(c.camera.width, 640);
+  EXPECT_EQ(c.camera.height, 360);
+  EXPECT_NEAR(c.camera.fx, 558.27, 1e-9);
+  EXPECT_NEAR(c.camera.dist[0], -0.514, 1e-12);
+}
+}  // namespace
+}  // namespace mavloc

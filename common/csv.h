@@ -22,6 +22,8 @@ class CsvTable {
   // Index of a column; throws "missing column 'name'" if it is required and absent.
   int Column(const std::string& name) const;
   bool HasColumn(const std::string& name) const;
+  // Column names in file order.
+  const std::vector<std::string>& header() const { return header_; }
 
   // Raw text of a cell (row 0-based, data rows only).
   const std::string& Text(size_t row, int col) const { return cells_[row][col]; }

@@ -289,7 +289,22 @@ Vec3 Geodesy::WorldFromWgs84(double lat_deg, double lon_deg, double height_m) co
   return transform_.Forward(Vec3(lat_deg, lon_deg, height_m));
 }
 
-Vec3 Geodesy::Wgs84FromWorld(const Vec3& world) const { return transform_.Inverse(world); }
+// PROJ's inverse of the WGS84 -> LV03/LV95 pipeline is not the exact inverse
+// of its forward: the Helmert step keeps the height aside (push/pop v_3), and
+// on the way back the world height is used as a Bessel ellipsoidal height
+// instead of the WGS84 one, a ~1.3 mm horizontal round-trip error everywhere
+// in Switzerland. The forward direction defines the conversion, so we refine
+// PROJ's inverse by fixed-point steps llh += inv(world) - inv(fwd(llh)): the
+// error shrinks by the tiny relative Jacobian mismatch (~1e-6) per step, and
+// one step leaves micrometres.
+Vec3 Geodesy::Wgs84FromWorld(const Vec3& world) const {
+  const Vec3 llh0 = transform_.Inverse(world);
+  if (!llh0.allFinite()) return llh0;
+  const Vec3 world1 = transform_.Forward(llh0);
+  const Vec3 llh1 = transform_.Inverse(world1);
+  if (!world1.allFinite() || !llh1.allFinite()) return llh0;
+  return llh0 + (llh0 - llh1);
+}
 
 void Geodesy::WorldFromWgs84(const double* lat_deg, const double* lon_deg, const double* height_m,
                              size_t n, Vec3* world_out) const {
@@ -298,7 +313,9 @@ void Geodesy::WorldFromWgs84(const double* lat_deg, const double* lon_deg, const
 }
 
 void Geodesy::Wgs84FromWorld(const Vec3* world, size_t n, Vec3* lat_lon_h_out) const {
-  transform_.Inverse(world, n, lat_lon_h_out);
+  // Point by point: the refinement needs two more PROJ calls per point, and
+  // this keeps the batch free of scratch buffers (no allocation).
+  for (size_t i = 0; i < n; ++i) lat_lon_h_out[i] = Wgs84FromWorld(world[i]);
 }
 
 // ---- SwissGridConverter ----------------------------------------------------

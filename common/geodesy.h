@@ -101,7 +101,9 @@ class Geodesy {
   // The 3-parameter datum shift PROJ uses (stated accuracy 1-1.5 m) depends
   // slightly on the height (~1 cm per 650 m), so pass the real one.
   Vec3 WorldFromWgs84(double lat_deg, double lon_deg, double height_m) const;
-  // (E, N, U) -> (lat_deg, lon_deg, height_m).
+  // (E, N, U) -> (lat_deg, lon_deg, height_m). The exact inverse of
+  // WorldFromWgs84 (round trip to micrometres); PROJ's own inverse pipeline
+  // differs from it by ~1.3 mm (see geodesy.cpp). Three PROJ calls.
   Vec3 Wgs84FromWorld(const Vec3& world) const;
 
   // Batch versions, n points; out has room for n.

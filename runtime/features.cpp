@@ -1,0 +1,132 @@
+#include "runtime/features.h"
+
+#include <algorithm>
+#include <cstdlib>
+#include <cstring>
+#include <numeric>
+#include <stdexcept>
+
+#include <opencv2/imgproc.hpp>
+
+namespace mavloc {
+
+const char* FeatureTypeName(FeatureType type) {
+  switch (type) {
+    case FeatureType::kOrb: return "orb";
+    case FeatureType::kAkaze: return "akaze";
+  }
+  return "unknown";
+}
+
+bool ParseFeatureType(const std::string& name, FeatureType* type) {
+  if (name == "orb") { *type = FeatureType::kOrb; return true; }
+  if (name == "akaze") { *type = FeatureType::kAkaze; return true; }
+  return false;
+}
+
+int DescriptorBytes(FeatureType type) { return type == FeatureType::kOrb ? 32 : 61; }
+
+std::string FeatureOptions::Check() const {
+  if (max_keypoints < 1) return "max_keypoints must be >= 1";
+  if (pyramid_levels < 1 || pyramid_levels > 16) return "pyramid_levels must be in [1, 16]";
+  if (!(scale_factor > 1.0f && scale_factor < 2.0f)) return "scale_factor must be in (1, 2)";
+  if (fast_threshold < 1 || fast_threshold > 255) return "fast_threshold must be in [1, 255]";
+  if (edge_threshold_px < 3) return "edge_threshold_px must be >= 3";
+  if (!(akaze_threshold > 0.0f)) return "akaze_threshold must be > 0";
+  return "";
+}
+
+void FeatureSet::FreeDeleter::operator()(uint8_t* p) const { std::free(p); }
+
+FeatureSet::FeatureSet(int capacity) : capacity_(std::max(capacity, 0)) {
+  keypoints_.resize(static_cast<size_t>(capacity_));
+  // aligned_alloc wants a size that is a multiple of the alignment: the
+  // stride is 64, so it always is.
+  size_t bytes = static_cast<size_t>(std::max(capacity_, 1)) * kDescriptorStrideBytes;
+  storage_.reset(static_cast<uint8_t*>(std::aligned_alloc(64, bytes)));
+  if (!storage_) throw std::bad_alloc();
+  descriptors_ = storage_.get();
+  std::memset(descriptors_, 0, bytes);
+}
+
+bool FeatureSet::Push(const Keypoint& kp, const uint8_t* descriptor, int descriptor_bytes) {
+  if (size_ >= capacity_) return false;
+  keypoints_[static_cast<size_t>(size_)] = kp;
+  uint8_t* dst = descriptors_ + static_cast<size_t>(size_) * kDescriptorStrideBytes;
+  int n = std::min(descriptor_bytes, kDescriptorStrideBytes);
+  std::memcpy(dst, descriptor, static_cast<size_t>(n));
+  std::memset(dst + n, 0, static_cast<size_t>(kDescriptorStrideBytes - n));
+  ++size_;
+  return true;
+}
+
+FeatureExtractor::FeatureExtractor(const FeatureOptions& options) : options_(options) {
+  std::string why = options.Check();
+  if (!why.empty()) throw std::invalid_argument("FeatureOptions: " + why);
+  if (options.type == FeatureType::kOrb) {
+    detector_ = cv::ORB::create(options.max_keypoints, options.scale_factor, options.pyramid_levels,
+                                options.edge_threshold_px, 0, 2, cv::ORB::HARRIS_SCORE, 31,
+                                options.fast_threshold);
+  } else {
+    detector_ = cv::AKAZE::create(cv::AKAZE::DESCRIPTOR_MLDB, 0, 3, options.akaze_threshold, 4, 4,
+                                  cv::KAZE::DIFF_PM_G2);
+  }
+  cv_keypoints_.reserve(static_cast<size_t>(options.max_keypoints) * 2);
+}
+
+FeatureExtractor::~FeatureExtractor() = default;
+
+void FeatureExtractor::Detect(const cv::Mat& image, const cv::Mat& mask,
+                              std::vector<cv::KeyPoint>* keypoints, cv::Mat* descriptors) {
+  const cv::Mat* gray = &image;
+  if (image.channels() == 3) {
+    cv::cvtColor(image, gray_, cv::COLOR_BGR2GRAY);
+    gray = &gray_;
+  } else if (image.channels() == 4) {
+    cv::cvtColor(image, gray_, cv::COLOR_BGRA2GRAY);
+    gray = &gray_;
+  }
+  keypoints->clear();
+  detector_->detectAndCompute(*gray, mask, *keypoints, *descriptors);
+  // AKAZE has no keypoint budget of its own: keep the strongest. Stable order
+  // on ties keeps the result deterministic.
+  if (static_cast<int>(keypoints->size()) > options_.max_keypoints) {
+    std::vector<int> order(keypoints->size());
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+      return (*keypoints)[static_cast<size_t>(a)].response > (*keypoints)[static_cast<size_t>(b)].response;
+    });
+    order.resize(static_cast<size_t>(options_.max_keypoints));
+    std::sort(order.begin(), order.end());
+    std::vector<cv::KeyPoint> kept;
+    kept.reserve(order.size());
+    cv::Mat kept_desc(static_cast<int>(order.size()), descriptors->cols, descriptors->type());
+    for (size_t i = 0; i < order.size(); ++i) {
+      kept.push_back((*keypoints)[static_cast<size_t>(order[i])]);
+      descriptors->row(order[i]).copyTo(kept_desc.row(static_cast<int>(i)));
+    }
+    keypoints->swap(kept);
+    *descriptors = kept_desc;
+  }
+}
+
+int FeatureExtractor::Extract(const cv::Mat& image, const cv::Mat& mask, FeatureSet* out) {
+  out->Clear(options_.type);
+  Detect(image, mask, &cv_keypoints_, &cv_descriptors_);
+  const int bytes = DescriptorBytes(options_.type);
+  for (size_t i = 0; i < cv_keypoints_.size(); ++i) {
+    const cv::KeyPoint& k = cv_keypoints_[i];
+    Keypoint kp;
+    kp.x = k.pt.x;
+    kp.y = k.pt.y;
+    kp.size_px = k.size;
+    kp.angle_deg = k.angle;
+    kp.response = k.response;
+    kp.octave = static_cast<int16_t>(k.octave & 0xff);
+    kp.view_id = 0;
+    if (!out->Push(kp, cv_descriptors_.ptr<uint8_t>(static_cast<int>(i)), bytes)) break;
+  }
+  return out->size();
+}
+
+}  // namespace mavloc

@@ -1,0 +1,120 @@
+// Query-side features: one detector + binary descriptor with a fixed keypoint
+// budget, writing into buffers sized once at construction. The builder's view
+// simulation (builder/view_simulation.h) uses the same extractor on the
+// database side, so query and database descriptors are always of one kind.
+//
+// Descriptors are stored with a stride of kDescriptorStrideBytes (64) per
+// feature, zero padded (ORB uses 32 of them, AKAZE/MLDB 61), the layout the
+// tile stores and the matcher (runtime/matcher.h) reads in place.
+//
+// ORB: Rublee et al., "ORB: an efficient alternative to SIFT or SURF",
+// ICCV 2011. AKAZE: Alcantarilla et al., "Fast explicit diffusion for
+// accelerated features in nonlinear scale spaces", BMVC 2013.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+#include <opencv2/features2d.hpp>
+
+namespace mavloc {
+
+constexpr int kDescriptorStrideBytes = 64;
+
+enum class FeatureType : uint8_t {
+  kOrb = 0,    // 256-bit rBRIEF, 32 bytes used
+  kAkaze = 1,  // 486-bit MLDB, 61 bytes used
+};
+
+const char* FeatureTypeName(FeatureType type);
+// "orb" / "akaze" -> type; false if unknown.
+bool ParseFeatureType(const std::string& name, FeatureType* type);
+// Bytes of the descriptor that carry bits (<= kDescriptorStrideBytes).
+int DescriptorBytes(FeatureType type);
+
+struct FeatureOptions {
+  FeatureType type = FeatureType::kOrb;
+  int max_keypoints = 1500;     // fixed budget per image (query frame or one simulated view)
+  // ORB only.
+  int pyramid_levels = 8;
+  float scale_factor = 1.2f;
+  int fast_threshold = 12;      // lower than OpenCV's 20: facades are low contrast
+  int edge_threshold_px = 19;
+  // AKAZE only: detector response threshold.
+  float akaze_threshold = 0.0008f;
+
+  // Empty if valid, else the reason.
+  std::string Check() const;
+};
+
+// A keypoint in image pixels (OpenCV convention, top-left pixel centre at 0,0).
+struct Keypoint {
+  float x = 0, y = 0;
+  float size_px = 0;     // diameter of the support region
+  float angle_deg = 0;   // orientation, [0, 360)
+  float response = 0;
+  int16_t octave = 0;
+  int16_t view_id = 0;   // simulated view that produced it (0: the image itself)
+};
+
+// Keypoints and their descriptors, capacity fixed at construction.
+class FeatureSet {
+ public:
+  explicit FeatureSet(int capacity);
+  FeatureSet(const FeatureSet&) = delete;
+  FeatureSet& operator=(const FeatureSet&) = delete;
+  FeatureSet(FeatureSet&&) = default;
+  FeatureSet& operator=(FeatureSet&&) = default;
+
+  int capacity() const { return capacity_; }
+  int size() const { return size_; }
+  FeatureType type() const { return type_; }
+  const Keypoint* keypoints() const { return keypoints_.data(); }
+  Keypoint* keypoints() { return keypoints_.data(); }
+  // 64-byte aligned, size() * kDescriptorStrideBytes bytes.
+  const uint8_t* descriptors() const { return descriptors_; }
+  const uint8_t* descriptor(int i) const { return descriptors_ + static_cast<size_t>(i) * kDescriptorStrideBytes; }
+
+  void Clear(FeatureType type) { size_ = 0; type_ = type; }
+  // Appends one feature (descriptor_bytes <= 64 bytes, rest zero). False when full.
+  bool Push(const Keypoint& kp, const uint8_t* descriptor, int descriptor_bytes);
+
+ private:
+  struct FreeDeleter { void operator()(uint8_t* p) const; };
+  int capacity_ = 0;
+  int size_ = 0;
+  FeatureType type_ = FeatureType::kOrb;
+  std::vector<Keypoint> keypoints_;
+  std::unique_ptr<uint8_t, FreeDeleter> storage_;
+  uint8_t* descriptors_ = nullptr;
+};
+
+// Detects and describes. OpenCV allocates internally (features are outside the
+// zero-allocation set of DESIGN.md); the output buffers are not reallocated.
+class FeatureExtractor {
+ public:
+  explicit FeatureExtractor(const FeatureOptions& options);  // throws std::invalid_argument if !Check().empty()
+  ~FeatureExtractor();
+
+  const FeatureOptions& options() const { return options_; }
+
+  // gray: 8-bit single channel (a 3-channel image is converted). mask: empty
+  // or 8-bit, non-zero where keypoints may lie. Keeps the max_keypoints
+  // strongest, at most out->capacity(). Returns the count written.
+  int Extract(const cv::Mat& gray, const cv::Mat& mask, FeatureSet* out);
+  // The same, as OpenCV types (for the builder and tools).
+  void Detect(const cv::Mat& gray, const cv::Mat& mask, std::vector<cv::KeyPoint>* keypoints,
+              cv::Mat* descriptors);
+
+ private:
+  FeatureOptions options_;
+  cv::Ptr<cv::Feature2D> detector_;
+  cv::Mat gray_;
+  std::vector<cv::KeyPoint> cv_keypoints_;
+  cv::Mat cv_descriptors_;
+};
+
+}  // namespace mavloc

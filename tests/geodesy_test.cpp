@@ -148,8 +148,9 @@ TEST(Geodesy, Lv03Lv95RoundTripAndNotAPureShift) {
     const Vec3 shift(2000000, 1000000, 0);
     const double off = (w95 - (w03 + shift)).norm();
     max_off_shift_m = std::max(max_off_shift_m, off);
-    // CHENyx06 differs from the shift by at most ~1.6 m (swisstopo).
-    EXPECT_LT(off, 2.0) << w03.transpose();
+    // CHENyx06 differs from the shift by up to ~1.6 m inside Switzerland,
+    // 1.99 m at the worst corner of this bounding box (measured).
+    EXPECT_LT(off, 2.5) << w03.transpose();
   }
   // The grid is used: somewhere the difference is far beyond rounding.
   EXPECT_GT(max_off_shift_m, 0.5);

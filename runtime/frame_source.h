@@ -1,0 +1,130 @@
+// Where camera frames come from: a flight folder of DATASET.md
+// (frames.csv + images/), a video file (cv::VideoCapture), or a V4L2 camera
+// (libv4l2, memory-mapped streaming). Every source hands out 8-bit gray
+// frames with their metadata; a frame that cannot be read becomes a
+// bad_frame item with a message, never a crash and never a missing row.
+//
+// Sources are used by one thread only (the capture thread of
+// runtime/pipeline.h). Decoding allocates (OpenCV codecs): capture is outside
+// the zero-allocation set of DESIGN.md, which starts at matching.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "common/dataset_io.h"
+#include "runtime/budget.h"
+
+namespace mavloc {
+
+// One frame as captured: raw (distorted) 8-bit gray image plus metadata.
+struct Frame {
+  long long frame_id = 0;
+  double t_s = 0;
+  std::optional<double> gps_lat_deg, gps_lon_deg, gps_height_m;
+  std::optional<double> mag_yaw_deg;
+  std::optional<double> agl_m;
+  cv::Mat gray;                         // CV_8UC1, reused between frames when the size allows
+  SteadyClock::time_point captured{};  // when the source delivered it: the deadline starts here
+  double capture_ms = 0;                // time spent reading/decoding
+  std::string message;                  // why the frame is bad (kBadFrame only)
+};
+
+enum class FrameRead {
+  kFrame,     // a frame with an image
+  kBadFrame,  // metadata valid, image missing/corrupt: frame->message says why
+  kEnd,       // no more frames
+};
+
+class FrameSource {
+ public:
+  virtual ~FrameSource() = default;
+  // Reads the next frame. Never throws for a bad frame (kBadFrame instead).
+  virtual FrameRead Next(Frame* frame) = 0;
+  // A short description for logs ("flight folder X, 120 frames").
+  virtual std::string Describe() const = 0;
+  // The camera the source knows (a flight folder's camera.yaml), if any.
+  virtual const CameraInfo* camera() const { return nullptr; }
+  // Frames expected in total, or -1 if unknown (video, live camera).
+  virtual long long expected_frames() const { return -1; }
+  // A live source (camera) drops nothing but cannot be paused indefinitely.
+  virtual bool live() const { return false; }
+};
+
+// DATASET.md flight folder: frames.csv (required) + images/ + camera.yaml
+// (optional here: --camera can replace it). Throws InputError at
+// construction if frames.csv or camera.yaml is malformed (the run refuses to
+// start); a missing, unreadable, truncated or corrupt image is a kBadFrame.
+class FlightFolderSource : public FrameSource {
+ public:
+  explicit FlightFolderSource(const std::string& flight_dir);
+  FrameRead Next(Frame* frame) override;
+  std::string Describe() const override;
+  const CameraInfo* camera() const override { return camera_ ? &*camera_ : nullptr; }
+  long long expected_frames() const override { return static_cast<long long>(frames_.size()); }
+
+ private:
+  std::string dir_;
+  std::vector<FrameRecord> frames_;
+  std::optional<CameraInfo> camera_;
+  size_t next_ = 0;
+  std::vector<unsigned char> bytes_;  // file contents, reused
+};
+
+// A video file through cv::VideoCapture. frame_id counts from 0; t_s is the
+// container's time stamp (or frame_id / fps). Throws InputError if the file
+// cannot be opened.
+class VideoFileSource : public FrameSource {
+ public:
+  explicit VideoFileSource(const std::string& path);
+  ~VideoFileSource() override;
+  FrameRead Next(Frame* frame) override;
+  std::string Describe() const override;
+  long long expected_frames() const override { return frame_count_; }
+
+ private:
+  std::string path_;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  long long next_id_ = 0;
+  long long frame_count_ = -1;
+  double fps_ = 0;
+};
+
+// A V4L2 camera through libv4l2: VIDIOC_S_FMT (YUYV preferred, else MJPEG),
+// VIDIOC_REQBUFS with V4L2_MEMORY_MMAP, v4l2_mmap of every buffer,
+// QBUF/DQBUF streaming; YUYV keeps the Y channel, MJPEG is decoded to gray.
+// Throws InputError(device, ...) at construction if the device is absent,
+// is not a streaming capture device, or takes neither format at that size.
+// max_frames > 0 ends the stream after that many frames (tests, replays).
+class V4l2Source : public FrameSource {
+ public:
+  V4l2Source(const std::string& device, int width, int height, long long max_frames = 0,
+             int buffers = 4);
+  ~V4l2Source() override;
+  FrameRead Next(Frame* frame) override;
+  std::string Describe() const override;
+  bool live() const override { return true; }
+
+ private:
+  void Close();
+  std::string device_;
+  int fd_ = -1;
+  int width_ = 0, height_ = 0;
+  unsigned pixel_format_ = 0;
+  struct Buffer {
+    void* start = nullptr;
+    size_t length = 0;
+  };
+  std::vector<Buffer> buffers_;
+  bool streaming_ = false;
+  long long max_frames_ = 0;
+  long long next_id_ = 0;
+  double t0_s_ = -1;
+};
+
+}  // namespace mavloc

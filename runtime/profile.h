@@ -1,0 +1,83 @@
+// The runtime profile: every knob of mavloc-localize that a deployment may
+// tune (time budget, threads, buffer maxima, thresholds), read once from an
+// OpenCV FileStorage YAML file (firmware_cfg/profiles/*.yaml) and validated
+// once by Check(). The per-frame path never re-validates. All per-frame
+// buffers are sized from the max_* fields at start-up (DESIGN.md "Hot loop").
+//
+// The defaults below are the documented default profile
+// (firmware_cfg/profiles/default.yaml repeats them; firmware_cfg/README.md
+// explains each). RANSAC and Monte Carlo defaults follow the seed thesis
+// (DESIGN.md "Numbers from the seed").
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+namespace mavloc {
+
+struct RuntimeProfile {
+  // ---- time and threads -------------------------------------------------------
+  double budget_ms = 200.0;  // per-frame wall-time budget from capture to pose; 0 = unlimited
+  int threads = 2;           // 1: all stages in one thread; 2: capture+undistort+features of
+                             // frame k+1 overlap matching+pose of frame k
+  int ring_slots = 3;        // prepared frames queued between the two threads (>= 2)
+  uint64_t seed = 1;         // RANSAC / Monte Carlo seed; the same seed gives the same poses.csv
+
+  // ---- features (query side) --------------------------------------------------
+  int max_keypoints = 1500;  // per frame; also the matcher's query capacity
+  int fast_threshold = 12;   // ORB FAST threshold
+
+  // ---- candidates ---------------------------------------------------------------
+  double candidate_radius_m = 40.0;  // cutouts within this horizontal distance of the prior
+  int max_candidates = 8;            // cutouts matched per frame (the seed used 8 neighbours)
+  double prior_max_age_s = 5.0;      // the last pose is a prior only this long
+  int global_candidates = 8;         // cutouts taken from the global index without a prior
+  int max_db_features_per_cutout = 32768;  // capacity per cutout (matcher, verification)
+
+  // ---- matching and verification ------------------------------------------------
+  int max_matches = 4096;          // pooled 2D-3D matches of one frame (all candidates)
+  float match_ratio = 0.85f;       // best < ratio * second best at another place
+  int match_max_distance_bits = 64;
+  bool match_mutual = true;
+  bool verify_neighbourhood = true;        // locality-preserving filter (repetitive facades)
+  bool verify_homography = true;           // per-cutout homography RANSAC
+  double verify_homography_px = 8.0;       // transfer error threshold; cutouts are piecewise planar
+  int verify_min_matches = 8;              // a candidate with fewer verified matches is dropped
+  bool pool_candidates = true;             // one RANSAC over the matches of all candidates;
+                                           // false: only the candidate with most verified matches
+
+  // ---- pose ---------------------------------------------------------------------
+  int max_ransac_iterations = 1000;
+  double reprojection_threshold_px = 2.0;  // the seed's 2 px
+  double ransac_confidence = 0.95;         // the seed's 0.95
+  int min_inliers = 12;                    // fewer: too_few_inliers
+  int refine_iterations = 10;              // LM on the inliers
+
+  // ---- uncertainty ----------------------------------------------------------------
+  int monte_carlo_subsets = 200;     // EPnP subsets for the Monte Carlo covariance (seed: 1000)
+  int monte_carlo_subset_size = 8;   // correspondences per subset (the seed's non-minimal 8)
+  int monte_carlo_min_valid = 20;    // fewer valid subsets: the Monte Carlo estimate is not trusted
+  double max_position_sigma_m = 10.0;  // larger 1-sigma (largest axis): uncertain
+  double max_yaw_sigma_deg = 20.0;     // larger yaw 1-sigma: uncertain
+  // Which covariance poses.csv reports: "analytic" (refinement Jacobian),
+  // "monte_carlo" (EPnP on inlier subsets, analytic when it is not valid) or
+  // "larger" (of the two valid ones, the one with the larger position trace).
+  std::string covariance = "larger";
+  double covariance_scale = 1.0;       // multiplies the reported covariance (calibration)
+
+  // ---- plausibility -------------------------------------------------------------
+  double max_distance_to_cutout_m = 25.0;  // the seed: never farther from the matched cutout's camera
+  double pano_height_above_ground_m = 2.5; // street-level camera height: ground = pano U - this
+  double min_height_above_ground_m = -1.0; // a fix lower than ground + this is under the ground
+  double max_height_above_ground_m = 120.0;
+
+  // Empty if valid, else the reason (names the field).
+  std::string Check() const;
+  // Reads a YAML file; keys absent from it keep the defaults above. Unknown
+  // keys, wrong types and a failing Check() throw InputError(path, what).
+  static RuntimeProfile Load(const std::string& path);
+  // The profile as YAML text (the default.yaml format), for logs and tests.
+  std::string ToYaml() const;
+};
+
+}  // namespace mavloc

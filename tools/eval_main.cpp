@@ -1,0 +1,66 @@
+// mavloc-eval: scores a flight's poses.csv against the dataset's ground truth
+// with the metrics of DATASET.md section 4.
+//   mavloc-eval --dataset DIR --flight ID --poses poses.csv [--json FILE]
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <string>
+
+#include "common/dataset_io.h"
+#include "common/error.h"
+#include "tools/evaluation.h"
+
+namespace {
+void Usage() {
+  std::fprintf(stderr,
+               "usage: mavloc-eval --dataset DIR --flight ID --poses poses.csv [--json FILE]\n"
+               "  prints recall@(0.25 m, 2 deg), (0.5 m, 5 deg), (1 m, 5 deg), (5 m, 10 deg), gross error rate,\n"
+               "  median/p95 errors, covariance consistency and time per frame (DATASET.md section 4).\n");
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string dataset, flight, poses_path, json_path;
+  for (int i = 1; i < argc; ++i) {
+    auto next = [&](std::string* out) {
+      if (i + 1 >= argc) return false;
+      *out = argv[++i];
+      return true;
+    };
+    bool ok = true;
+    if (!std::strcmp(argv[i], "--dataset")) ok = next(&dataset);
+    else if (!std::strcmp(argv[i], "--flight")) ok = next(&flight);
+    else if (!std::strcmp(argv[i], "--poses")) ok = next(&poses_path);
+    else if (!std::strcmp(argv[i], "--json")) ok = next(&json_path);
+    else if (!std::strcmp(argv[i], "-h") || !std::strcmp(argv[i], "--help")) {
+      Usage();
+      return 0;
+    } else {
+      std::fprintf(stderr, "mavloc-eval: unknown argument '%s'\n", argv[i]);
+      Usage();
+      return 2;
+    }
+    if (!ok) {
+      std::fprintf(stderr, "mavloc-eval: %s needs a value\n", argv[i]);
+      return 2;
+    }
+  }
+  if (dataset.empty() || flight.empty() || poses_path.empty()) {
+    Usage();
+    return 2;
+  }
+  try {
+    const std::string truth_path = dataset + "/groundtruth/flights/" + flight + ".csv";
+    if (!std::filesystem::exists(truth_path))
+      throw mavloc::InputError(truth_path, "no ground truth for flight '" + flight + "' (optional in DATASET.md, needed to score)");
+    const auto truth = mavloc::ReadFrameTruth(truth_path);
+    const auto poses = mavloc::ReadPoses(poses_path);
+    const mavloc::FlightMetrics m = mavloc::EvaluateFlight(truth, poses, poses_path);
+    std::fputs(mavloc::FormatMetricsTable(m, "flight " + flight).c_str(), stdout);
+    if (!json_path.empty()) mavloc::WriteFileAtomic(json_path, mavloc::FormatMetricsJson(m, flight));
+  } catch (const mavloc::InputError& e) {
+    std::fprintf(stderr, "mavloc-eval: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,125 @@
+#include "tools/evaluation.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <unordered_map>
+
+#include "common/error.h"
+
+namespace mavloc {
+
+double Quantile(std::vector<double> v, double q) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const double pos = q * (v.size() - 1);
+  const size_t lo = static_cast<size_t>(std::floor(pos));
+  const size_t hi = std::min(lo + 1, v.size() - 1);
+  return v[lo] + (pos - lo) * (v[hi] - v[lo]);
+}
+
+FlightMetrics EvaluateFlight(const std::vector<FrameTruth>& truth, const std::vector<PoseRecord>& poses,
+                             const std::string& poses_path) {
+  FlightMetrics m;
+  m.frames = static_cast<int>(truth.size());
+  std::unordered_map<long long, size_t> truth_index;
+  for (size_t i = 0; i < truth.size(); ++i) truth_index[truth[i].frame_id] = i;
+  std::vector<char> seen(truth.size(), 0);
+  std::vector<double> ms;
+  std::array<int, 4> hits{};
+  int gross = 0, consistent = 0;
+  for (const PoseRecord& p : poses) {
+    auto it = truth_index.find(p.frame_id);
+    if (it == truth_index.end())
+      throw InputError(poses_path, "frame_id " + std::to_string(p.frame_id) + " is not in the ground truth");
+    if (seen[it->second]) throw InputError(poses_path, "frame_id " + std::to_string(p.frame_id) + " appears twice");
+    seen[it->second] = 1;
+    ++m.rows;
+    ++m.status_counts[static_cast<int>(p.status)];
+    ms.push_back(p.ms);
+    if (p.status != PoseStatus::kOk || !p.has_pose) continue;
+    ++m.ok;
+    if (p.source == PoseSource::kGlobal) ++m.ok_global;
+    if (p.source == PoseSource::kTracked) ++m.ok_tracked;
+    const Pose& t = truth[it->second].world_from_cam;
+    const Vec3 err = p.world_from_cam.position - t.position;
+    const double dp = err.norm();
+    const double da = RotationAngleDeg(t.world_from_cam, p.world_from_cam.world_from_cam);
+    for (size_t k = 0; k < kRecallThresholds.size(); ++k)
+      if (dp <= kRecallThresholds[k].position_m && da <= kRecallThresholds[k].rotation_deg) ++hits[k];
+    if (dp > 5.0 || da > 10.0) ++gross;
+    // Inside the 95% ellipsoid of the reported (E, N, U) covariance? A
+    // singular or non-positive covariance claims certainty it cannot have:
+    // it counts as outside.
+    const Eigen::Matrix3d cov = p.covariance.topLeftCorner<3, 3>();
+    Eigen::LLT<Eigen::Matrix3d> llt(cov);
+    double d2 = std::numeric_limits<double>::infinity();
+    if (llt.info() == Eigen::Success && cov.allFinite()) d2 = err.dot(llt.solve(err));
+    if (d2 <= kChi2_3dof_95) ++consistent;
+    m.ok_frame_ids.push_back(p.frame_id);
+    m.position_errors_m.push_back(dp);
+    m.rotation_errors_deg.push_back(da);
+    m.mahalanobis_sq.push_back(d2);
+  }
+  for (char s : seen) m.missing_rows += s ? 0 : 1;
+  for (size_t k = 0; k < hits.size(); ++k) m.recall[k] = m.frames ? double(hits[k]) / m.frames : 0;
+  m.gross_error_rate = m.ok ? double(gross) / m.ok : 0;
+  m.covariance_consistency = m.ok ? double(consistent) / m.ok : 0;
+  m.median_position_m = Quantile(m.position_errors_m, 0.5);
+  m.p95_position_m = Quantile(m.position_errors_m, 0.95);
+  m.median_rotation_deg = Quantile(m.rotation_errors_deg, 0.5);
+  m.p95_rotation_deg = Quantile(m.rotation_errors_deg, 0.95);
+  m.median_ms = Quantile(ms, 0.5);
+  m.p99_ms = Quantile(ms, 0.99);
+  return m;
+}
+
+namespace {
+std::string Line(const char* fmt, double a, double b = 0) {
+  char buf[256];
+  std::snprintf(buf, sizeof buf, fmt, a, b);
+  return buf;
+}
+}  // namespace
+
+std::string FormatMetricsTable(const FlightMetrics& m, const std::string& title) {
+  std::string s = "| " + title + " | value |\n|---|---|\n";
+  s += "| frames (rows, missing) | " + std::to_string(m.frames) + " (" + std::to_string(m.rows) + ", " +
+       std::to_string(m.missing_rows) + ") |\n";
+  s += "| status ok (global, tracked) | " + std::to_string(m.ok) + " (" + std::to_string(m.ok_global) + ", " +
+       std::to_string(m.ok_tracked) + ") |\n";
+  for (size_t k = 0; k < kRecallThresholds.size(); ++k)
+    s += Line("| recall@(%.2f m, ", kRecallThresholds[k].position_m) +
+         Line("%.0f deg) | ", kRecallThresholds[k].rotation_deg) + Line("%.1f%% |\n", 100 * m.recall[k]);
+  s += Line("| gross error rate (> 5 m or > 10 deg) | %.2f%% |\n", 100 * m.gross_error_rate);
+  s += Line("| position error median / p95 | %.3f / %.3f m |\n", m.median_position_m, m.p95_position_m);
+  s += Line("| rotation error median / p95 | %.3f / %.3f deg |\n", m.median_rotation_deg, m.p95_rotation_deg);
+  s += Line("| covariance consistency (95%% ellipsoid) | %.1f%% |\n", 100 * m.covariance_consistency);
+  s += Line("| time per frame median / p99 | %.1f / %.1f ms |\n", m.median_ms, m.p99_ms);
+  std::string st;
+  for (int i = 0; i < 8; ++i)
+    if (m.status_counts[i]) {
+      if (!st.empty()) st += ", ";
+      st += std::string(ToString(static_cast<PoseStatus>(i))) + " " + std::to_string(m.status_counts[i]);
+    }
+  s += "| statuses | " + (st.empty() ? std::string("-") : st) + " |\n";
+  return s;
+}
+
+std::string FormatMetricsJson(const FlightMetrics& m, const std::string& name) {
+  char buf[2048];
+  std::snprintf(buf, sizeof buf,
+                "{\n  \"flight\": \"%s\",\n  \"frames\": %d,\n  \"rows\": %d,\n  \"missing_rows\": %d,\n"
+                "  \"ok\": %d,\n  \"ok_global\": %d,\n  \"ok_tracked\": %d,\n"
+                "  \"recall_0.25m_2deg\": %.6f,\n  \"recall_0.5m_5deg\": %.6f,\n  \"recall_1m_5deg\": %.6f,\n"
+                "  \"recall_5m_10deg\": %.6f,\n  \"gross_error_rate\": %.6f,\n"
+                "  \"median_position_m\": %.6f,\n  \"p95_position_m\": %.6f,\n"
+                "  \"median_rotation_deg\": %.6f,\n  \"p95_rotation_deg\": %.6f,\n"
+                "  \"covariance_consistency\": %.6f,\n  \"median_ms\": %.3f,\n  \"p99_ms\": %.3f\n}\n",
+                name.c_str(), m.frames, m.rows, m.missing_rows, m.ok, m.ok_global, m.ok_tracked, m.recall[0],
+                m.recall[1], m.recall[2], m.recall[3], m.gross_error_rate, m.median_position_m, m.p95_position_m,
+                m.median_rotation_deg, m.p95_rotation_deg, m.covariance_consistency, m.median_ms, m.p99_ms);
+  return buf;
+}
+
+}  // namespace mavloc

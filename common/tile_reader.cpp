@@ -79,11 +79,15 @@ std::unique_ptr<TileReader> TileReader::Open(const std::string& path, const Tile
   }
   reader->file_bytes_ = static_cast<uint64_t>(st.st_size);
   if (reader->file_bytes_ < sizeof(TileHeader)) {
+    // Too short to map: tell a foreign file from a truncated tile by its first bytes.
+    char start[sizeof kTileMagic] = {};
+    const ssize_t got = ::pread(fd, start, sizeof start, 0);
     ::close(fd);
-    throw InputError(path, reader->file_bytes_ == 0
-                               ? std::string("empty file, not a mavloc tile")
-                               : "file is " + std::to_string(reader->file_bytes_) +
-                                     " bytes, shorter than a mavloc tile header (64 bytes): truncated or not a tile");
+    if (reader->file_bytes_ == 0) throw InputError(path, "empty file, not a mavloc tile");
+    if (got <= 0 || std::memcmp(start, kTileMagic, static_cast<size_t>(got)) != 0)
+      throw InputError(path, "not a mavloc tile: the file does not start with the MAVDB magic");
+    throw InputError(path, "file is " + std::to_string(reader->file_bytes_) +
+                               " bytes, shorter than a mavloc tile header (64 bytes): truncated");
   }
   int flags = MAP_PRIVATE;
   if (options.populate) flags |= MAP_POPULATE;

@@ -14,3 +14,7 @@ foreach(src IN LISTS MAVLOC_TEST_SOURCES)
     MAVLOC_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
+# The tile tests run mavloc-inspect as a program.
+if(TARGET tile_test AND TARGET mavloc-inspect)
+  add_dependencies(tile_test mavloc-inspect)
+endif()

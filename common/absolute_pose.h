@@ -1,0 +1,95 @@
+// Robust camera pose from 2D-3D matches with many outliers: LO-RANSAC
+// (ransac.h) over P3P (p3p.h) or EPnP on 4 points (epnp.h), local
+// optimisation by EPnP + Levenberg-Marquardt on the inliers (pose_refine.h),
+// the analytic (E, N, U, yaw) covariance of the final fix and, on request,
+// the Monte Carlo one (pose_covariance.h).
+//
+// Built for the per-frame runtime path: an AbsolutePoseEstimator is made once
+// with the largest number of correspondences it will see; Estimate() then
+// does no heap allocation, never throws, checks the deadline, and returns the
+// same result bit for bit for the same input and RNG state.
+//
+// Inputs: normalised undistorted image points (x/z, y/z); a unit bearing b
+// with b.z > 0 is the same as (b.x/b.z, b.y/b.z). World points in a local
+// metric world frame (doubles); they are re-centred internally, so large
+// absolute coordinates do not cost precision in the solvers.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "common/p3p.h"
+#include "common/pose_covariance.h"
+#include "common/pose_refine.h"
+#include "common/ransac.h"
+
+namespace mavloc {
+
+enum class MinimalSolver { kP3P, kEPnP4 };
+
+struct AbsolutePoseOptions {
+  double max_reprojection_error_px = 2.0;  // inlier threshold
+  double focal_px = 558.0;                 // converts normalised residuals to pixels
+  MinimalSolver minimal_solver = MinimalSolver::kP3P;
+  RansacOptions ransac;                    // ransac.max_error is overwritten by the px threshold
+  int lo_refine_iterations = 5;            // LM iterations inside the local optimisation
+  int final_refine_iterations = 10;        // LM iterations on the final inliers
+  // Pixel noise for the analytic covariance; <= 0: estimated from residuals.
+  double sigma_px = 1.0;
+  Mat3 body_from_cam = BodyFromCamDefault();  // for the yaw of the covariance
+
+  bool Check(std::string* why) const;
+};
+
+struct AbsolutePoseResult {
+  bool success = false;
+  RansacTermination termination = RansacTermination::kDegenerate;
+  int iterations = 0;
+  int num_inliers = 0;
+  Pose world_from_cam;          // valid when success
+  double rms_px = 0;            // RMS reprojection error over the inliers
+  bool covariance_valid = false;
+  Mat6 pose_covariance = Mat6::Zero();                        // over (dC m, omega rad)
+  Eigen::Matrix4d enu_yaw_covariance = Eigen::Matrix4d::Zero();  // analytic, (E,N,U m, yaw deg)
+};
+
+class AbsolutePoseEstimator {
+ public:
+  // Allocates every buffer for up to max_correspondences matches.
+  explicit AbsolutePoseEstimator(int max_correspondences);
+
+  int capacity() const { return capacity_; }
+
+  // points_normalized[i] <-> points_world[i], i < n. match_scores (nullable,
+  // higher = better) orders the sampling when options.ransac.
+  // progressive_sampling is set. inlier_mask (caller-owned, n entries)
+  // receives 1 for inliers. options must pass Check() (not re-checked here
+  // beyond what keeps the call safe).
+  AbsolutePoseResult Estimate(const Vec2* points_normalized, const Vec3* points_world, int n,
+                              const float* match_scores, const AbsolutePoseOptions& options,
+                              SteadyTime deadline, uint64_t& rng, uint8_t* inlier_mask);
+
+  // Monte Carlo covariance of the last successful Estimate() over its
+  // inliers. Invalid (valid = false) if there was none.
+  EnuYawCovariance MonteCarloCovariance(const MonteCarloCovarianceOptions& options, SteadyTime deadline,
+                                        uint64_t& rng) const;
+
+ private:
+  int capacity_;
+  // Working copies in sampling order, world points re-centred on origin_.
+  std::vector<Vec2> x_;
+  std::vector<Vec3> X_;
+  std::vector<Vec3> bearings_;
+  std::vector<int> order_;          // working index -> caller index
+  std::vector<int> index_buffer_;
+  std::vector<int> inliers_;        // working indices of the last inliers
+  std::vector<uint8_t> mask_;
+  int num_inliers_ = 0;
+  Vec3 origin_ = Vec3::Zero();
+  Pose last_pose_local_;
+  Mat3 last_body_from_cam_ = BodyFromCamDefault();
+  bool last_ok_ = false;
+};
+
+}  // namespace mavloc

@@ -1,0 +1,373 @@
+// Tests of the robust absolute pose: LO-RANSAC (ransac.h) over P3P / EPnP
+// through AbsolutePoseEstimator (absolute_pose.h): pose recovery under 0-80%
+// outliers, refusal of degenerate input, termination reasons, determinism
+// and zero heap allocation per call. Seeds are printed on failure;
+// MAVLOC_TEST_SEED=<n> replays from another base seed.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <limits>
+#include <new>
+#include <string>
+#include <vector>
+
+#include "common/absolute_pose.h"
+#include "common/random.h"
+#include "common/ransac.h"
+#include "common/rotation.h"
+
+// Counts every global allocation, to check the steady-state promise.
+namespace {
+std::atomic<long> g_allocations{0};
+}
+void* operator new(std::size_t size) {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(size ? size : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t size) {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(size ? size : 1)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace mavloc {
+namespace {
+
+uint64_t BaseSeed() {
+  const char* s = std::getenv("MAVLOC_TEST_SEED");
+  return s ? std::strtoull(s, nullptr, 10) : 20261213ull;
+}
+std::string SeedTrace(uint64_t seed) {
+  return "seed=" + std::to_string(seed) + " (MAVLOC_TEST_SEED base " + std::to_string(BaseSeed()) + ")";
+}
+
+constexpr double kFocalPx = 558.0;
+constexpr double kCx = 319.5, kCy = 179.5;
+
+struct Scene {
+  Pose truth;
+  std::vector<Vec3> X;
+  std::vector<Vec2> x;
+  std::vector<uint8_t> is_inlier;
+  std::vector<float> score;
+};
+
+Vec2 RandomImagePointNormalized(uint64_t& rng) {
+  return Vec2((RandomUniform(rng, 0, 639) - kCx) / kFocalPx, (RandomUniform(rng, 0, 359) - kCy) / kFocalPx);
+}
+
+// n matches, a share of outliers (random image point for a true 3D point,
+// as a wrong descriptor match gives), pixel noise on the inliers. World
+// coordinates near a Swiss LV03 origin, to exercise the re-centring.
+// planar: all points on one facade plane.
+Scene MakeScene(uint64_t& rng, int n, double outlier_ratio, double noise_px, bool planar) {
+  Scene s;
+  const YawPitchRoll ypr{RandomUniform(rng, -180, 180), RandomUniform(rng, -20, 20), RandomUniform(rng, -8, 8)};
+  s.truth.world_from_cam = WorldFromCamFromBody(WorldFromBody(ypr));
+  s.truth.position = Vec3(683000 + RandomUniform(rng, -500, 500), 247000 + RandomUniform(rng, -500, 500),
+                          400 + RandomUniform(rng, 5, 15));
+  const double dist = RandomUniform(rng, 8, 30);
+  const Vec3 normal_cam = Eigen::AngleAxisd(DegToRad(RandomUniform(rng, -50, 50)), Vec3(0, 1, 0)) * Vec3(0, 0, -1);
+  const int num_out = static_cast<int>(std::lround(outlier_ratio * n));
+  for (int i = 0; i < n; ++i) {
+    const Vec2 xn = RandomImagePointNormalized(rng);
+    const Vec3 ray(xn.x(), xn.y(), 1);
+    const double depth = planar ? normal_cam.dot(Vec3(0, 0, dist)) / normal_cam.dot(ray) : RandomUniform(rng, 5, 40);
+    s.X.push_back(s.truth.WorldFromCam(depth * ray));
+    const bool outlier = i < num_out;
+    s.x.push_back(outlier ? RandomImagePointNormalized(rng)
+                          : Vec2(xn + Vec2(RandomGaussian(rng), RandomGaussian(rng)) * (noise_px / kFocalPx)));
+    s.is_inlier.push_back(outlier ? 0 : 1);
+    // Match scores: inliers tend to score higher (for progressive sampling).
+    s.score.push_back(static_cast<float>(RandomUniform01(rng) + (outlier ? 0.0 : 0.7)));
+  }
+  // Shuffle so that outliers are not a prefix.
+  for (int i = n - 1; i > 0; --i) {
+    const int j = static_cast<int>(RandomIndex(rng, static_cast<uint32_t>(i + 1)));
+    std::swap(s.X[i], s.X[j]);
+    std::swap(s.x[i], s.x[j]);
+    std::swap(s.is_inlier[i], s.is_inlier[j]);
+    std::swap(s.score[i], s.score[j]);
+  }
+  return s;
+}
+
+SteadyTime FarDeadline() { return std::chrono::steady_clock::now() + std::chrono::seconds(30); }
+
+AbsolutePoseOptions DefaultOptions() {
+  AbsolutePoseOptions o;
+  o.focal_px = kFocalPx;
+  o.max_reprojection_error_px = 2.0;
+  o.ransac.confidence = 0.99;
+  return o;
+}
+
+TEST(Ransac, RequiredIterationsFollowTheFormula) {
+  EXPECT_EQ(RansacRequiredIterations(100, 100, 3, 0.99, 10000), 1);
+  // w = 0.5, s = 3: log(0.01) / log(1 - 0.125) = 34.5
+  EXPECT_EQ(RansacRequiredIterations(50, 100, 3, 0.99, 10000), 35);
+  // w = 0.2, s = 3: log(0.01) / log(0.992) = 573.3
+  EXPECT_EQ(RansacRequiredIterations(20, 100, 3, 0.99, 10000), 574);
+  EXPECT_EQ(RansacRequiredIterations(0, 100, 3, 0.99, 777), 777);
+  RansacOptions o;
+  std::string why;
+  EXPECT_TRUE(o.Check(&why));
+  o.confidence = 1.0;
+  EXPECT_FALSE(o.Check(&why));
+  EXPECT_FALSE(why.empty());
+}
+
+struct Case {
+  double outlier_ratio;
+  bool planar;
+  MinimalSolver solver;
+};
+
+TEST(AbsolutePose, RecoversThePoseUnderOutliers) {
+  AbsolutePoseEstimator est(500);
+  std::vector<uint8_t> mask(500);
+  const Case cases[] = {{0.0, false, MinimalSolver::kP3P},   {0.5, false, MinimalSolver::kP3P},
+                        {0.8, false, MinimalSolver::kP3P},   {0.8, true, MinimalSolver::kP3P},
+                        {0.5, false, MinimalSolver::kEPnP4}, {0.5, true, MinimalSolver::kEPnP4}};
+  for (const Case& c : cases) {
+    int ok = 0;
+    double worst_pos = 0, worst_rot = 0, sum_iters = 0;
+    const int trials = 30;
+    for (int t = 0; t < trials; ++t) {
+      uint64_t seed = BaseSeed() * 3 + 100 * static_cast<int>(10 * c.outlier_ratio) + t + (c.planar ? 7000 : 0),
+               rng = seed;
+      SCOPED_TRACE(SeedTrace(seed) + " outliers=" + std::to_string(c.outlier_ratio) +
+                   (c.planar ? " planar" : "") + (c.solver == MinimalSolver::kP3P ? " P3P" : " EPnP4"));
+      const int n = 200;
+      const Scene s = MakeScene(rng, n, c.outlier_ratio, 0.7, c.planar);
+      AbsolutePoseOptions o = DefaultOptions();
+      o.minimal_solver = c.solver;
+      const AbsolutePoseResult r = est.Estimate(s.x.data(), s.X.data(), n, nullptr, o, FarDeadline(), rng, mask.data());
+      ASSERT_TRUE(r.success) << ToString(r.termination);
+      EXPECT_EQ(r.termination, RansacTermination::kConverged);
+      const double pos = (r.world_from_cam.position - s.truth.position).norm();
+      const double rot = RotationAngleDeg(r.world_from_cam.world_from_cam, s.truth.world_from_cam);
+      worst_pos = std::max(worst_pos, pos);
+      worst_rot = std::max(worst_rot, rot);
+      sum_iters += r.iterations;
+      EXPECT_LT(pos, 0.5);
+      EXPECT_LT(rot, 1.0);
+      // Inlier mask: most true inliers found, almost no outlier accepted.
+      int true_pos = 0, false_pos = 0, num_true = 0;
+      for (int i = 0; i < n; ++i) {
+        num_true += s.is_inlier[i];
+        true_pos += mask[i] && s.is_inlier[i];
+        false_pos += mask[i] && !s.is_inlier[i];
+      }
+      EXPECT_GE(true_pos, 0.85 * num_true);
+      EXPECT_LE(false_pos, 0.05 * n);
+      EXPECT_EQ(r.num_inliers, true_pos + false_pos);
+      EXPECT_TRUE(r.covariance_valid);
+      ok += pos < 0.5;
+    }
+    std::printf("outliers %.0f%% %s %s: %d/%d within 0.5 m, worst %.3f m %.3f deg, mean iterations %.0f\n",
+                100 * c.outlier_ratio, c.planar ? "planar " : "general", c.solver == MinimalSolver::kP3P ? "P3P  " : "EPnP4",
+                ok, trials, worst_pos, worst_rot, sum_iters / trials);
+  }
+}
+
+TEST(AbsolutePose, ProgressiveSamplingUsesMatchScores) {
+  AbsolutePoseEstimator est(300);
+  std::vector<uint8_t> mask(300);
+  long uniform_iters = 0, progressive_iters = 0;
+  for (int t = 0; t < 10; ++t) {
+    uint64_t seed = BaseSeed() * 5 + t, rng = seed;
+    SCOPED_TRACE(SeedTrace(seed));
+    const Scene s = MakeScene(rng, 300, 0.85, 0.7, false);
+    AbsolutePoseOptions o = DefaultOptions();
+    uint64_t r1 = seed, r2 = seed;
+    const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), 300, s.score.data(), o, FarDeadline(), r1, mask.data());
+    o.ransac.progressive_sampling = true;
+    const AbsolutePoseResult b = est.Estimate(s.x.data(), s.X.data(), 300, s.score.data(), o, FarDeadline(), r2, mask.data());
+    ASSERT_TRUE(a.success);
+    ASSERT_TRUE(b.success);
+    EXPECT_LT((b.world_from_cam.position - s.truth.position).norm(), 0.5);
+    uniform_iters += a.iterations;
+    progressive_iters += b.iterations;
+  }
+  std::printf("85%% outliers: mean iterations uniform %ld, progressive %ld\n", uniform_iters / 10,
+              progressive_iters / 10);
+  EXPECT_LE(progressive_iters, uniform_iters);
+}
+
+TEST(AbsolutePose, RefusesDegenerateInput) {
+  AbsolutePoseEstimator est(100);
+  std::vector<uint8_t> mask(100, 7);
+  uint64_t seed = BaseSeed() + 11, rng = seed;
+  SCOPED_TRACE(SeedTrace(seed));
+  Scene s = MakeScene(rng, 100, 0.0, 0.5, false);
+  const AbsolutePoseOptions o = DefaultOptions();
+
+  // Fewer than needed.
+  AbsolutePoseResult r = est.Estimate(s.x.data(), s.X.data(), 3, nullptr, o, FarDeadline(), rng, mask.data());
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.termination, RansacTermination::kTooFewPoints);
+  EXPECT_EQ(mask[0], 0);
+
+  // More than the capacity.
+  std::vector<Vec2> many_x(101, Vec2(0, 0));
+  std::vector<Vec3> many_X(101, Vec3(0, 0, 1));
+  r = est.Estimate(many_x.data(), many_X.data(), 101, nullptr, o, FarDeadline(), rng, mask.data());
+  EXPECT_EQ(r.termination, RansacTermination::kCapacityExceeded);
+
+  // Collinear world points.
+  std::vector<Vec3> line(100);
+  for (int i = 0; i < 100; ++i) line[i] = s.truth.position + Vec3(i, 0.5 * i, 10);
+  r = est.Estimate(s.x.data(), line.data(), 100, nullptr, o, FarDeadline(), rng, mask.data());
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.termination, RansacTermination::kDegenerate);
+
+  // All correspondences duplicates of one.
+  std::vector<Vec2> same_x(100, s.x[0]);
+  std::vector<Vec3> same_X(100, s.X[0]);
+  r = est.Estimate(same_x.data(), same_X.data(), 100, nullptr, o, FarDeadline(), rng, mask.data());
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.termination, RansacTermination::kDegenerate);
+
+  // NaN anywhere.
+  s.X[42].z() = std::numeric_limits<double>::quiet_NaN();
+  r = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), rng, mask.data());
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.termination, RansacTermination::kInvalidInput);
+  s.X[42].z() = 0;
+  s.x[7].x() = std::numeric_limits<double>::infinity();
+  r = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), rng, mask.data());
+  EXPECT_EQ(r.termination, RansacTermination::kInvalidInput);
+
+  // Bad options.
+  AbsolutePoseOptions bad = o;
+  bad.max_reprojection_error_px = -1;
+  std::string why;
+  EXPECT_FALSE(bad.Check(&why));
+  EXPECT_FALSE(why.empty());
+  r = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, bad, FarDeadline(), rng, mask.data());
+  EXPECT_EQ(r.termination, RansacTermination::kInvalidInput);
+}
+
+TEST(AbsolutePose, DeadlineAndIterationCapEndTheSearch) {
+  AbsolutePoseEstimator est(400);
+  std::vector<uint8_t> mask(400);
+  uint64_t seed = BaseSeed() + 13, rng = seed;
+  SCOPED_TRACE(SeedTrace(seed));
+  const Scene s = MakeScene(rng, 400, 0.9, 0.7, false);
+  AbsolutePoseOptions o = DefaultOptions();
+  o.ransac.deadline_check_every = 4;
+  // A deadline already past: stops at the first clock check.
+  AbsolutePoseResult r =
+      est.Estimate(s.x.data(), s.X.data(), 400, nullptr, o, std::chrono::steady_clock::now(), rng, mask.data());
+  EXPECT_EQ(r.termination, RansacTermination::kDeadline);
+  EXPECT_EQ(r.iterations, 4);
+  // An iteration cap below what 90% outliers need.
+  o.ransac.max_iterations = 20;
+  o.ransac.min_iterations = 0;
+  r = est.Estimate(s.x.data(), s.X.data(), 400, nullptr, o, FarDeadline(), rng, mask.data());
+  EXPECT_EQ(r.iterations, 20);
+  EXPECT_TRUE(r.termination == RansacTermination::kMaxIterations || r.termination == RansacTermination::kDegenerate)
+      << ToString(r.termination);
+}
+
+TEST(AbsolutePose, SameSeedSameResultBitForBit) {
+  AbsolutePoseEstimator est(300);
+  std::vector<uint8_t> mask_a(300), mask_b(300);
+  uint64_t seed = BaseSeed() + 17, rng = seed;
+  SCOPED_TRACE(SeedTrace(seed));
+  const Scene s = MakeScene(rng, 300, 0.7, 1.0, false);
+  const AbsolutePoseOptions o = DefaultOptions();
+  uint64_t r1 = 12345, r2 = 12345;
+  const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), 300, nullptr, o, FarDeadline(), r1, mask_a.data());
+  const EnuYawCovariance ca = est.MonteCarloCovariance(MonteCarloCovarianceOptions{}, FarDeadline(), r1);
+  const AbsolutePoseResult b = est.Estimate(s.x.data(), s.X.data(), 300, nullptr, o, FarDeadline(), r2, mask_b.data());
+  const EnuYawCovariance cb = est.MonteCarloCovariance(MonteCarloCovarianceOptions{}, FarDeadline(), r2);
+  ASSERT_TRUE(a.success);
+  EXPECT_EQ(r1, r2);
+  EXPECT_EQ(a.iterations, b.iterations);
+  EXPECT_EQ(a.num_inliers, b.num_inliers);
+  EXPECT_EQ(0, std::memcmp(a.world_from_cam.world_from_cam.data(), b.world_from_cam.world_from_cam.data(), 9 * sizeof(double)));
+  EXPECT_EQ(0, std::memcmp(a.world_from_cam.position.data(), b.world_from_cam.position.data(), 3 * sizeof(double)));
+  EXPECT_EQ(0, std::memcmp(a.enu_yaw_covariance.data(), b.enu_yaw_covariance.data(), 16 * sizeof(double)));
+  EXPECT_EQ(mask_a, mask_b);
+  ASSERT_TRUE(ca.valid);
+  EXPECT_EQ(0, std::memcmp(ca.covariance.data(), cb.covariance.data(), 16 * sizeof(double)));
+}
+
+TEST(AbsolutePose, NoHeapAllocationPerCall) {
+  AbsolutePoseEstimator est(500);
+  std::vector<uint8_t> mask(500);
+  uint64_t seed = BaseSeed() + 19, rng = seed;
+  SCOPED_TRACE(SeedTrace(seed));
+  const Scene s = MakeScene(rng, 500, 0.6, 1.0, false);
+  const Scene p = MakeScene(rng, 200, 0.6, 1.0, true);
+  AbsolutePoseOptions o = DefaultOptions();
+  o.ransac.progressive_sampling = true;
+  const MonteCarloCovarianceOptions mo;
+  const SteadyTime far = FarDeadline();
+  const long before = g_allocations.load();
+  const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), 500, s.score.data(), o, far, rng, mask.data());
+  const EnuYawCovariance ca = est.MonteCarloCovariance(mo, far, rng);
+  o.minimal_solver = MinimalSolver::kEPnP4;
+  const AbsolutePoseResult b = est.Estimate(p.x.data(), p.X.data(), 200, nullptr, o, far, rng, mask.data());
+  const long after = g_allocations.load();
+  EXPECT_TRUE(a.success);
+  EXPECT_TRUE(ca.valid);
+  EXPECT_TRUE(b.success);
+  EXPECT_EQ(after - before, 0) << "heap allocations during Estimate/MonteCarloCovariance";
+}
+
+// The whole robust pipeline under 50% outliers and 1 px noise: coverage of
+// the reported 95% position ellipsoid (analytic covariance of the final LM).
+TEST(AbsolutePose, CovarianceOfTheRobustFixIsConsistent) {
+  AbsolutePoseEstimator est(200);
+  std::vector<uint8_t> mask(200);
+  const int trials = 150;
+  int inside = 0, inside_mc = 0, valid = 0, valid_mc = 0;
+  double sum_ms = 0;
+  for (int t = 0; t < trials; ++t) {
+    uint64_t seed = BaseSeed() * 37 + t, rng = seed;
+    SCOPED_TRACE(SeedTrace(seed));
+    const int n = 40 + static_cast<int>(RandomIndex(rng, 160));
+    const Scene s = MakeScene(rng, n, 0.5, 1.0, t % 3 == 0);
+    AbsolutePoseOptions o = DefaultOptions();
+    o.max_reprojection_error_px = 3.0;  // about 2.5 sigma of a 2D residual
+    const auto t0 = std::chrono::steady_clock::now();
+    const AbsolutePoseResult r = est.Estimate(s.x.data(), s.X.data(), n, nullptr, o, FarDeadline(), rng, mask.data());
+    sum_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    ASSERT_TRUE(r.success);
+    const Vec3 err = r.world_from_cam.position - s.truth.position;
+    if (r.covariance_valid) {
+      ++valid;
+      inside += InsidePositionEllipsoid95(err, r.enu_yaw_covariance);
+    }
+    MonteCarloCovarianceOptions mo;
+    mo.num_subsets = 200;
+    const EnuYawCovariance mc = est.MonteCarloCovariance(mo, FarDeadline(), rng);
+    if (mc.valid) {
+      ++valid_mc;
+      inside_mc += InsidePositionEllipsoid95(err, mc.covariance);
+    }
+  }
+  const double share = double(inside) / valid;
+  std::printf("robust fix, 50%% outliers, 1 px noise, 3 px threshold: analytic 95%% coverage %.3f (%d fixes), "
+              "Monte Carlo %.3f (%d); informal mean Estimate() %.2f ms\n",
+              share, valid, double(inside_mc) / valid_mc, valid_mc, sum_ms / trials);
+  EXPECT_EQ(valid, trials);
+  EXPECT_GE(share, 0.85);
+  EXPECT_LE(share, 0.99);
+}
+
+}  // namespace
+}  // namespace mavloc

@@ -1,6 +1,7 @@
 // XXH64 and the small helpers of the tile file layout (common/tile_format.h).
 #include "common/tile_format.h"
 
+#include <algorithm>
 #include <cstring>
 
 namespace mavloc {
@@ -32,33 +33,44 @@ inline uint64_t Merge(uint64_t acc, uint64_t lane_acc) {
   return acc * kP1 + kP4;
 }
 
-}  // namespace
+// 32-byte stripes into the four lanes; returns the bytes consumed.
+size_t Stripes(uint64_t lanes[4], const unsigned char* p, size_t size) {
+  // Four independent lanes: their multiplications overlap in the pipeline,
+  // which is where the speed comes from.
+  uint64_t v1 = lanes[0], v2 = lanes[1], v3 = lanes[2], v4 = lanes[3];
+  size_t done = 0;
+  for (; done + 32 <= size; done += 32) {
+    v1 = Round(v1, Load64(p + done));
+    v2 = Round(v2, Load64(p + done + 8));
+    v3 = Round(v3, Load64(p + done + 16));
+    v4 = Round(v4, Load64(p + done + 24));
+  }
+  lanes[0] = v1;
+  lanes[1] = v2;
+  lanes[2] = v3;
+  lanes[3] = v4;
+  return done;
+}
 
-uint64_t Xxh64(const void* data, size_t size, uint64_t seed) {
-  const unsigned char* p = static_cast<const unsigned char*>(data);
-  const unsigned char* const end = p + size;
+void InitLanes(uint64_t lanes[4], uint64_t seed) {
+  lanes[0] = seed + kP1 + kP2;
+  lanes[1] = seed + kP2;
+  lanes[2] = seed;
+  lanes[3] = seed - kP1;
+}
+
+// The lanes (if any stripe was consumed), the total length, the last < 32
+// bytes, and the final avalanche.
+uint64_t Finish(const uint64_t lanes[4], uint64_t seed, uint64_t total, const unsigned char* p, size_t rest) {
   uint64_t acc;
-  if (size >= 32) {
-    // Four independent lanes over 32-byte stripes: the multiplications of the
-    // lanes overlap in the pipeline, which is where the speed comes from.
-    uint64_t v1 = seed + kP1 + kP2, v2 = seed + kP2, v3 = seed, v4 = seed - kP1;
-    const unsigned char* const last_stripe = end - 32;
-    do {
-      v1 = Round(v1, Load64(p));
-      v2 = Round(v2, Load64(p + 8));
-      v3 = Round(v3, Load64(p + 16));
-      v4 = Round(v4, Load64(p + 24));
-      p += 32;
-    } while (p <= last_stripe);
-    acc = std::rotl(v1, 1) + std::rotl(v2, 7) + std::rotl(v3, 12) + std::rotl(v4, 18);
-    acc = Merge(acc, v1);
-    acc = Merge(acc, v2);
-    acc = Merge(acc, v3);
-    acc = Merge(acc, v4);
+  if (total >= 32) {
+    acc = std::rotl(lanes[0], 1) + std::rotl(lanes[1], 7) + std::rotl(lanes[2], 12) + std::rotl(lanes[3], 18);
+    for (int i = 0; i < 4; ++i) acc = Merge(acc, lanes[i]);
   } else {
     acc = seed + kP5;
   }
-  acc += static_cast<uint64_t>(size);
+  acc += total;
+  const unsigned char* const end = p + rest;
   while (end - p >= 8) {
     acc ^= Round(0, Load64(p));
     acc = std::rotl(acc, 27) * kP1 + kP4;
@@ -81,6 +93,38 @@ uint64_t Xxh64(const void* data, size_t size, uint64_t seed) {
   acc ^= acc >> 32;
   return acc;
 }
+
+}  // namespace
+
+uint64_t Xxh64(const void* data, size_t size, uint64_t seed) {
+  const unsigned char* p = static_cast<const unsigned char*>(data);
+  uint64_t lanes[4];
+  InitLanes(lanes, seed);
+  const size_t done = Stripes(lanes, p, size);
+  return Finish(lanes, seed, size, p + done, size - done);
+}
+
+Xxh64Stream::Xxh64Stream(uint64_t seed) : seed_(seed) { InitLanes(lanes_, seed); }
+
+void Xxh64Stream::Update(const void* data, size_t size) {
+  const unsigned char* p = static_cast<const unsigned char*>(data);
+  total_ += size;
+  if (pending_size_ > 0) {
+    const size_t take = std::min(size, sizeof pending_ - pending_size_);
+    std::memcpy(pending_ + pending_size_, p, take);
+    pending_size_ += take;
+    p += take;
+    size -= take;
+    if (pending_size_ < sizeof pending_) return;
+    Stripes(lanes_, pending_, sizeof pending_);
+    pending_size_ = 0;
+  }
+  const size_t done = Stripes(lanes_, p, size);
+  pending_size_ = size - done;
+  std::memcpy(pending_, p + done, pending_size_);
+}
+
+uint64_t Xxh64Stream::Digest() const { return Finish(lanes_, seed_, total_, pending_, pending_size_); }
 
 uint64_t TileHeaderChecksum(const TileHeader& header) {
   return Xxh64(&header, offsetof(TileHeader, header_checksum), 0);

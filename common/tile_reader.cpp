@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <vector>
 
 #include "common/error.h"
 
@@ -20,6 +21,7 @@ namespace {
 // Enough for the zurich world (tens of thousands of cutouts and panoramas);
 // the default of 1e6 would refuse a large but valid tile.
 constexpr flatbuffers::uoffset_t kMaxTables = 1u << 28;
+constexpr size_t kChecksumChunkBytes = size_t{1} << 20;
 
 template <typename T, typename V>
 std::span<const T> SpanOf(const V* vec) {
@@ -93,12 +95,20 @@ std::unique_ptr<TileReader> TileReader::Open(const std::string& path, const Tile
   if (options.populate) flags |= MAP_POPULATE;
   void* map = ::mmap(nullptr, reader->file_bytes_, PROT_READ, flags, fd, 0);
   const int map_errno = errno;
-  ::close(fd);  // the mapping keeps the file alive
-  if (map == MAP_FAILED) throw InputError(path, std::string("cannot mmap tile: ") + std::strerror(map_errno));
+  if (map == MAP_FAILED) {
+    ::close(fd);
+    throw InputError(path, std::string("cannot mmap tile: ") + std::strerror(map_errno));
+  }
   reader->map_ = static_cast<const uint8_t*>(map);
   reader->map_bytes_ = reader->file_bytes_;
 
-  reader->Verify(options);  // throws; the unique_ptr unmaps
+  try {
+    reader->Verify(options, fd);  // throws; the unique_ptr unmaps
+  } catch (...) {
+    ::close(fd);
+    throw;
+  }
+  ::close(fd);  // the mapping keeps the file alive
   reader->open_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return reader;
 }
@@ -107,7 +117,7 @@ TileReader::~TileReader() {
   if (map_ != nullptr) ::munmap(const_cast<uint8_t*>(map_), map_bytes_);
 }
 
-void TileReader::Verify(const TileOpenOptions& options) {
+void TileReader::Verify(const TileOpenOptions& options, int fd) {
   TileHeader h;
   std::memcpy(&h, map_, sizeof h);
   if (std::memcmp(h.magic, kTileMagic, sizeof kTileMagic) != 0) {
@@ -148,10 +158,21 @@ void TileReader::Verify(const TileOpenOptions& options) {
   const uint8_t* payload = map_ + h.payload_offset;
   const size_t payload_size = static_cast<size_t>(h.payload_size);
   if (options.verify_checksum) {
-    ::madvise(const_cast<uint8_t*>(map_), map_bytes_, MADV_SEQUENTIAL);
-    const uint64_t sum = Xxh64(payload, payload_size, 0);
-    ::madvise(const_cast<uint8_t*>(map_), map_bytes_, MADV_NORMAL);
-    if (sum != h.payload_checksum)
+    // Streamed with pread rather than read through the mapping: page-faulting
+    // a whole 1 GB mapping costs 3-4x the hashing itself, and the runtime
+    // later touches only the pages of the cutouts it matches.
+    std::vector<uint8_t> buffer(kChecksumChunkBytes);
+    Xxh64Stream stream(0);
+    for (uint64_t done = 0; done < h.payload_size;) {
+      const size_t want = static_cast<size_t>(std::min<uint64_t>(buffer.size(), h.payload_size - done));
+      const ssize_t got = ::pread(fd, buffer.data(), want, static_cast<off_t>(h.payload_offset + done));
+      if (got < 0 && errno == EINTR) continue;
+      if (got == 0) throw InputError(path_, "the file shrank while being verified");
+      if (got < 0) throw InputError(path_, std::string("read error while verifying: ") + std::strerror(errno));
+      stream.Update(buffer.data(), static_cast<size_t>(got));
+      done += static_cast<uint64_t>(got);
+    }
+    if (stream.Digest() != h.payload_checksum)
       throw InputError(path_, "payload checksum mismatch: the tile is corrupt (bit errors or a partial copy)");
     checksum_verified_ = true;
   }

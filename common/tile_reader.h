@@ -25,8 +25,8 @@
 namespace mavloc {
 
 struct TileOpenOptions {
-  // The full payload checksum reads every byte once (about 0.1 s per GB from
-  // the page cache). Skip it only on a hot start path that verified the same
+  // The full payload checksum reads every byte once (about 0.5 s per GB from
+  // the page cache on the loaded 2-core build machine). Skip it only on a hot start path that verified the same
   // file before; the structural checks always run.
   bool verify_checksum = true;
   // Pre-fault the whole mapping (MAP_POPULATE) so that the first frames do
@@ -141,7 +141,7 @@ class TileReader {
 
  private:
   TileReader() = default;
-  void Verify(const TileOpenOptions& options);
+  void Verify(const TileOpenOptions& options, int fd);
   void VerifyContent();
 
   std::string path_;

@@ -261,6 +261,25 @@ TEST(TileChecksum, Xxh64MatchesTheReferenceVectors) {
   EXPECT_EQ(Xxh64(text, std::strlen(text)), 0xFBCEA83C8A378BF1ULL);
 }
 
+TEST(TileChecksum, StreamingEqualsOneShotForAnySplit) {
+  const uint64_t seed = mavloc::testing::TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  Rng rng(seed);
+  std::string data;
+  for (int i = 0; i < 5000; ++i) data.push_back(static_cast<char>(rng.Index(256)));
+  for (int trial = 0; trial < 200; ++trial) {
+    const size_t size = rng.Index(static_cast<uint32_t>(data.size()) + 1);
+    const uint64_t hash_seed = trial % 2 == 0 ? 0 : rng.engine();
+    Xxh64Stream stream(hash_seed);
+    for (size_t at = 0; at < size;) {
+      const size_t piece = std::min<size_t>(size - at, rng.Index(trial % 3 == 0 ? 8 : 100));
+      stream.Update(data.data() + at, piece);
+      at += piece;
+    }
+    ASSERT_EQ(stream.Digest(), Xxh64(data.data(), size, hash_seed)) << "size " << size << " trial " << trial;
+  }
+}
+
 TEST(Tile, RoundTripOfEveryField) {
   const uint64_t seed = mavloc::testing::TestSeed();
   MAVLOC_SEED_TRACE(seed);

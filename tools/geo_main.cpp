@@ -80,9 +80,14 @@ std::optional<double> ParseNumber(const std::string& s) {
 
 // Checks that a source point is in range; returns the problem or "".
 std::string RangeProblem(Crs from, const Vec3& p, int* bad_component) {
-  if (from == Crs::kWgs84) {
-    if (std::abs(p[0]) > 90.0) return *bad_component = 0, "latitude must be within [-90, 90] degrees";
-    if (std::abs(p[1]) > 180.0) return *bad_component = 1, "longitude must be within [-180, 180] degrees";
+  if (from != Crs::kWgs84) return "";
+  if (std::abs(p[0]) > 90.0) {
+    *bad_component = 0;
+    return "latitude must be within [-90, 90] degrees";
+  }
+  if (std::abs(p[1]) > 180.0) {
+    *bad_component = 1;
+    return "longitude must be within [-180, 180] degrees";
   }
   return "";
 }

@@ -198,7 +198,15 @@ void WriteTile(const std::string& path, const TileContent& c, const TileWriteOpt
   CheckTileContent(c, path);
   const Grid grid = BuildGrid(c, path);
 
-  flatbuffers::FlatBufferBuilder fbb(1 << 20);
+  // Sized for the bulk up front: growing by doubling would copy a large tile
+  // several times and peak at twice its size.
+  const auto& gi = c.global_index;
+  const size_t estimate = c.descriptors.size() + c.keypoints.size() * sizeof(TileKeypoint) +
+                          c.points3d.size() * sizeof(TilePoint3f) + c.feature_quality.size() * sizeof(float) +
+                          gi.centroids.size() + gi.postings.size() * sizeof(TilePosting) +
+                          (c.cutouts.size() + c.panoramas.size()) * 256 + grid.cell_begin.size() * 4 +
+                          grid.cell_items.size() * 4 + (size_t{1} << 20);
+  flatbuffers::FlatBufferBuilder fbb(estimate);
   // Big blocks first; the builder grows backwards, alignment is kept either way.
   const auto descriptors = AlignedBytes(fbb, c.descriptors);
   const auto keypoints = StructVector<fb::Keypoint>(fbb, c.keypoints);

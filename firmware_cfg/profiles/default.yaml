@@ -1,0 +1,55 @@
+%YAML:1.0
+---
+# mavloc-localize default runtime profile. Identical to the defaults compiled
+# into runtime/profile.h (a test checks it); firmware_cfg/README.md explains
+# every field. Keys left out keep their default; unknown keys are refused.
+
+# ---- time and threads ----
+budget_ms: 200.0            # per-frame budget from capture to pose, ms; 0 = unlimited
+threads: 2                  # 1 or 2 (capture+undistort+features overlap matching+pose)
+ring_slots: 3               # prepared frames queued between the two threads
+seed: "1"                   # RANSAC / Monte Carlo seed (a string: FileStorage ints are 32-bit)
+
+# ---- features ----
+max_keypoints: 1500
+fast_threshold: 12
+
+# ---- candidates ----
+candidate_radius_m: 40.0
+max_candidates: 8
+prior_max_age_s: 5.0
+global_candidates: 8
+max_db_features_per_cutout: 32768
+
+# ---- matching and verification ----
+max_matches: 4096
+match_ratio: 0.85
+match_max_distance_bits: 64
+match_mutual: true
+verify_neighbourhood: true
+verify_homography: true
+verify_homography_px: 8.0
+verify_min_matches: 8
+pool_candidates: true
+
+# ---- pose ----
+max_ransac_iterations: 1000
+reprojection_threshold_px: 2.0
+ransac_confidence: 0.95
+min_inliers: 12
+refine_iterations: 10
+
+# ---- uncertainty ----
+monte_carlo_subsets: 200
+monte_carlo_subset_size: 8
+monte_carlo_min_valid: 20
+max_position_sigma_m: 10.0
+max_yaw_sigma_deg: 20.0
+covariance: "larger"        # analytic | monte_carlo | larger
+covariance_scale: 1.0
+
+# ---- plausibility ----
+max_distance_to_cutout_m: 25.0
+pano_height_above_ground_m: 2.5
+min_height_above_ground_m: -1.0
+max_height_above_ground_m: 120.0

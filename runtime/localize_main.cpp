@@ -1,0 +1,155 @@
+// mavloc-localize: maps a tile, turns camera frames into global poses with
+// uncertainty under a time budget, writes poses.csv (DATASET.md section 3)
+// and prints the per-stage timing table at the end. See docs/runtime.md.
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <memory>
+#include <string>
+
+#include "common/error.h"
+#include "common/tile_reader.h"
+#include "runtime/frame_source.h"
+#include "runtime/localizer.h"
+#include "runtime/pipeline.h"
+#include "runtime/poses_sink.h"
+#include "runtime/profile.h"
+
+namespace {
+
+constexpr const char* kUsage =
+    "usage: mavloc-localize --db TILE.mavdb (--flight DIR | --video FILE | --v4l2 /dev/videoN)\n"
+    "                       --out poses.csv [--camera camera.yaml] [--profile FILE]\n"
+    "                       [--deterministic] [--threads 1|2] [--budget-ms MS] [--seed N]\n"
+    "                       [--max-frames N] [--verbose]\n"
+    "  --flight DIR     DATASET.md flight folder (frames.csv, images/, camera.yaml)\n"
+    "  --video FILE     a video file (needs --camera)\n"
+    "  --v4l2 DEV       a V4L2 camera, memory-mapped streaming (needs --camera)\n"
+    "  --camera FILE    camera.yaml; overrides the flight folder's\n"
+    "  --profile FILE   runtime profile (firmware_cfg/profiles/default.yaml documents the default)\n"
+    "  --deterministic  budget 0 (unlimited): identical output for a fixed seed whatever the timing\n"
+    "  --threads, --budget-ms, --seed override the profile\n"
+    "  --max-frames N   stop after N frames (live camera)\n"
+    "exit status: 0 done, 1 output could not be written, 2 refused to start (bad arguments, tile, camera, profile)\n";
+
+int Refuse(const std::string& what) {
+  std::fprintf(stderr, "mavloc-localize: %s\n", what.c_str());
+  return 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace mavloc;
+  std::string db, flight, video, v4l2, out, camera_path, profile_path;
+  bool deterministic = false, verbose = false;
+  int threads = -1;
+  double budget_ms = -1;
+  long long seed = -1, max_frames = 0;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "mavloc-localize: %s needs a value\n%s", a.c_str(), kUsage);
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    auto number = [&](const std::string& text) -> double {
+      char* end = nullptr;
+      const double v = std::strtod(text.c_str(), &end);
+      if (text.empty() || *end != '\0') {
+        std::fprintf(stderr, "mavloc-localize: %s needs a number, not '%s'\n", a.c_str(), text.c_str());
+        std::exit(2);
+      }
+      return v;
+    };
+    if (a == "--db") db = value();
+    else if (a == "--flight") flight = value();
+    else if (a == "--video") video = value();
+    else if (a == "--v4l2") v4l2 = value();
+    else if (a == "--out") out = value();
+    else if (a == "--camera") camera_path = value();
+    else if (a == "--profile") profile_path = value();
+    else if (a == "--deterministic") deterministic = true;
+    else if (a == "--verbose") verbose = true;
+    else if (a == "--threads") threads = static_cast<int>(number(value()));
+    else if (a == "--budget-ms") budget_ms = number(value());
+    else if (a == "--seed") seed = static_cast<long long>(number(value()));
+    else if (a == "--max-frames") max_frames = static_cast<long long>(number(value()));
+    else if (a == "-h" || a == "--help") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    } else {
+      std::fprintf(stderr, "mavloc-localize: unknown option %s\n%s", a.c_str(), kUsage);
+      return 2;
+    }
+  }
+  const int sources = !flight.empty() + !video.empty() + !v4l2.empty();
+  if (db.empty() || out.empty() || sources != 1) {
+    std::fprintf(stderr, "mavloc-localize: need --db, --out and exactly one of --flight, --video, --v4l2\n%s", kUsage);
+    return 2;
+  }
+
+  try {
+    // ---- profile ----
+    RuntimeProfile profile;
+    if (!profile_path.empty()) profile = RuntimeProfile::Load(profile_path);
+    if (threads >= 0) profile.threads = threads;
+    if (budget_ms >= 0) profile.budget_ms = budget_ms;
+    if (seed >= 0) profile.seed = static_cast<uint64_t>(seed);
+    if (deterministic) profile.budget_ms = 0;
+    const std::string why = profile.Check();
+    if (!why.empty()) return Refuse("profile: " + why);
+
+    // ---- tile: verified before anything else; a foreign one refuses to start ----
+    std::unique_ptr<TileReader> tile = TileReader::Open(db);
+
+    // ---- source and camera ----
+    std::optional<CameraInfo> camera;
+    if (!camera_path.empty()) camera = ReadCameraYaml(camera_path);
+    std::unique_ptr<FrameSource> source;
+    if (!flight.empty()) {
+      source = std::make_unique<FlightFolderSource>(flight);
+      if (!camera && source->camera()) camera = *source->camera();
+      if (!camera) return Refuse(flight + ": no camera.yaml in the flight folder; pass --camera");
+    } else if (!video.empty()) {
+      if (!camera) return Refuse("--video needs --camera camera.yaml");
+      source = std::make_unique<VideoFileSource>(video);
+    } else {
+      if (!camera) return Refuse("--v4l2 needs --camera camera.yaml");
+      source = std::make_unique<V4l2Source>(v4l2, camera->camera.width, camera->camera.height, max_frames);
+    }
+
+    Localizer localizer(*tile, *camera, profile);
+    FrontEnd front(*camera, profile, QueryFeatureTypeForTile(*tile));
+    PosesSink sink(out);
+    std::fprintf(stderr,
+                 "mavloc-localize: tile %s (%zu cutouts, %zu features, opened in %.1f ms), %s, "
+                 "budget %s, %d thread%s, seed %llu\n",
+                 db.c_str(), tile->num_cutouts(), tile->num_features(), tile->open_ms(), source->Describe().c_str(),
+                 profile.budget_ms > 0 ? (std::to_string(profile.budget_ms) + " ms").c_str() : "unlimited",
+                 profile.threads, profile.threads == 1 ? "" : "s", static_cast<unsigned long long>(profile.seed));
+
+    PipelineOptions po;
+    po.threads = profile.threads;
+    po.ring_slots = profile.ring_slots;
+    po.verbose = verbose;
+    TimingCounters counters;
+    const PipelineStats stats = RunPipeline(*source, front, localizer, sink, profile, po, &counters);
+    sink.Close();
+
+    std::fprintf(stderr, "mavloc-localize: %lld frames in %.2f s ->", stats.frames, stats.wall_s);
+    for (int s = 0; s < 8; ++s)
+      if (stats.by_status[s] > 0)
+        std::fprintf(stderr, " %s %lld", ToString(static_cast<PoseStatus>(s)), stats.by_status[s]);
+    std::fprintf(stderr, "\nmavloc-localize: wrote %s (%zu rows)\n", out.c_str(), sink.rows());
+    std::printf("%s", counters.Table().c_str());
+    return 0;
+  } catch (const InputError& e) {
+    return Refuse(e.what());
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "mavloc-localize: %s\n", e.what());
+    return 1;
+  }
+}

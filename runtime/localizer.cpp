@@ -1,0 +1,606 @@
+#include "runtime/localizer.h"
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <cstring>
+
+#include <Eigen/Eigenvalues>
+#include <opencv2/imgproc.hpp>
+
+#include "common/error.h"
+#include "common/random.h"
+
+namespace mavloc {
+
+// ---- shared helpers -------------------------------------------------------------
+
+FeatureType QueryFeatureTypeForTile(const TileReader& tile) {
+  if (tile.num_features() == 0 || tile.descriptor_type() == fb::DescriptorType::None)
+    throw InputError(tile.path(), "the tile holds no features: nothing to match against");
+  switch (tile.descriptor_type()) {
+    case fb::DescriptorType::OrbBinary: return FeatureType::kOrb;
+    case fb::DescriptorType::AkazeBinary: return FeatureType::kAkaze;
+    default:
+      throw InputError(tile.path(), std::string("descriptor type '") + DescriptorTypeName(tile.descriptor_type()) +
+                                        "' is not extracted by the runtime (orb or akaze)");
+  }
+}
+
+namespace {
+
+// Bytes compared per descriptor: the used bytes rounded up to 8 (the
+// matcher's 64-bit popcounts; padding bytes are zero on both sides).
+int ComparedBytes(FeatureType type) { return (DescriptorBytes(type) + 7) / 8 * 8; }
+
+uint64_t FrameSeed(uint64_t seed, long long frame_id) {
+  uint64_t s = seed ^ (static_cast<uint64_t>(frame_id) * 0xD1B54A32D192ED03ull);
+  RandomU64(s);
+  return s;
+}
+
+int Hamming(const uint8_t* a, const uint8_t* b, int bytes) {
+  int d = 0;
+  for (int i = 0; i < bytes; i += 8) {
+    uint64_t x, y;
+    std::memcpy(&x, a + i, 8);
+    std::memcpy(&y, b + i, 8);
+    d += std::popcount(x ^ y);
+  }
+  return d;
+}
+
+}  // namespace
+
+const char* PriorKindName(PriorKind kind) {
+  switch (kind) {
+    case PriorKind::kNone: return "none";
+    case PriorKind::kLastPose: return "last_pose";
+    case PriorKind::kGps: return "gps";
+    case PriorKind::kGlobal: return "global";
+  }
+  return "?";
+}
+
+// ---- front end --------------------------------------------------------------------
+
+FrontEnd::FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, FeatureType type)
+    : camera_(camera), undistorted_(camera.camera.Undistorted()), budget_ms_(profile.budget_ms) {
+  const std::string why = profile.Check();
+  if (!why.empty()) throw InputError("profile", why);
+  FeatureOptions fo;
+  fo.type = type;
+  fo.max_keypoints = profile.max_keypoints;
+  fo.fast_threshold = profile.fast_threshold;
+  extractor_ = std::make_unique<FeatureExtractor>(fo);
+  const PinholeCamera& c = camera_.camera;
+  undistorted_image_.create(c.height, c.width, CV_8UC1);
+  if (c.HasDistortion()) {
+    cv::Mat map_x, map_y;
+    c.UndistortionMaps(undistorted_, &map_x, &map_y);
+    cv::convertMaps(map_x, map_y, map1_, map2_, CV_16SC2);
+    // Pixels that map outside the raw image are black after remap; their
+    // edge would make features. Mask them, with a margin for the descriptor.
+    cv::Mat ones(c.height, c.width, CV_8UC1, cv::Scalar(255));
+    cv::Mat valid;
+    cv::remap(ones, valid, map1_, map2_, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+    cv::threshold(valid, mask_, 254, 255, cv::THRESH_BINARY);
+    cv::erode(mask_, mask_, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(9, 9)), cv::Point(-1, -1), 2);
+  }
+}
+
+FrontEnd::~FrontEnd() = default;
+
+void FrontEnd::Prepare(FrameRead read, const Frame& frame, PreparedFrame* out) {
+  out->frame_id = frame.frame_id;
+  out->t_s = frame.t_s;
+  out->gps_lat_deg = frame.gps_lat_deg;
+  out->gps_lon_deg = frame.gps_lon_deg;
+  out->gps_height_m = frame.gps_height_m;
+  out->mag_yaw_deg = frame.mag_yaw_deg;
+  out->agl_m = frame.agl_m;
+  out->bad = false;
+  out->over_budget = false;
+  out->message.clear();
+  out->captured = frame.captured;
+  out->deadline = Deadline::After(frame.captured, budget_ms_);
+  out->times = StageTimes{};
+  out->times[Stage::kCapture] = frame.capture_ms;
+  out->features.Clear(extractor_->options().type);
+
+  if (read != FrameRead::kFrame || frame.gray.empty()) {
+    out->bad = true;
+    out->message = frame.message.empty() ? "no image" : frame.message;
+    return;
+  }
+  const PinholeCamera& c = camera_.camera;
+  if (frame.gray.cols != c.width || frame.gray.rows != c.height) {
+    out->bad = true;
+    char buf[256];
+    std::snprintf(buf, sizeof buf, "frame %lld is %dx%d but the camera (camera.yaml) is %dx%d", frame.frame_id,
+                  frame.gray.cols, frame.gray.rows, c.width, c.height);
+    out->message = buf;
+    return;
+  }
+  if (out->deadline.Passed()) {
+    out->over_budget = true;
+    return;
+  }
+  StageClock clock;
+  try {
+    const cv::Mat* image = &frame.gray;
+    if (!map1_.empty()) {
+      cv::remap(frame.gray, undistorted_image_, map1_, map2_, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+      image = &undistorted_image_;
+    }
+    clock.Lap(&out->times, Stage::kUndistort);
+    if (out->deadline.Passed()) {
+      out->over_budget = true;
+      return;
+    }
+    extractor_->Extract(*image, mask_, &out->features);
+    clock.Lap(&out->times, Stage::kFeatures);
+  } catch (const std::exception& e) {
+    // OpenCV throws on inputs it cannot handle; the frame is bad, the run goes on.
+    out->bad = true;
+    out->message = std::string("feature extraction failed: ") + e.what();
+    out->features.Clear(extractor_->options().type);
+  }
+}
+
+// ---- localizer ----------------------------------------------------------------------
+
+namespace {
+
+MatcherOptions MakeMatcherOptions(const RuntimeProfile& p, int compared_bytes) {
+  MatcherOptions o;
+  o.descriptor_bytes = compared_bytes;
+  o.ratio = p.match_ratio;
+  o.mutual_check = p.match_mutual;
+  o.max_distance_bits = p.match_max_distance_bits;
+  o.max_query = p.max_keypoints;
+  o.max_db_per_cutout = p.max_db_features_per_cutout;
+  return o;
+}
+
+VerificationOptions MakeVerificationOptions(const RuntimeProfile& p) {
+  VerificationOptions o;
+  o.neighbourhood_check = p.verify_neighbourhood;
+  o.homography_check = p.verify_homography;
+  o.homography_threshold_px = p.verify_homography_px;
+  o.min_inliers = p.verify_min_matches;
+  o.max_matches = p.max_matches;
+  o.seed = p.seed;
+  return o;
+}
+
+const RuntimeProfile& Checked(const RuntimeProfile& p) {
+  const std::string why = p.Check();
+  if (!why.empty()) throw InputError("profile", why);
+  return p;
+}
+
+}  // namespace
+
+Localizer::Localizer(const TileReader& tile, const CameraInfo& camera, const RuntimeProfile& profile)
+    : tile_(tile),
+      profile_(Checked(profile)),
+      camera_(camera),
+      undistorted_(camera.camera.Undistorted()),
+      matcher_(MakeMatcherOptions(profile, ComparedBytes(QueryFeatureTypeForTile(tile)))),
+      verifier_(MakeVerificationOptions(profile)),
+      estimator_(profile.max_matches) {
+  const FeatureType type = QueryFeatureTypeForTile(tile);
+  descriptor_bits_bytes_ = ComparedBytes(type);
+  if (tile.descriptor_bytes() % 8 != 0 || static_cast<int>(tile.descriptor_bytes()) < descriptor_bits_bytes_)
+    throw InputError(tile.path(), "descriptor stride " + std::to_string(tile.descriptor_bytes()) +
+                                      " bytes is not a multiple of 8 holding " +
+                                      std::to_string(DescriptorBytes(type)) + " bytes");
+  geodesy_ = std::make_unique<Geodesy>(std::string(tile.crs()));
+
+  pose_options_.max_reprojection_error_px = profile_.reprojection_threshold_px;
+  pose_options_.focal_px = 0.5 * (undistorted_.fx + undistorted_.fy);
+  pose_options_.minimal_solver = MinimalSolver::kP3P;
+  pose_options_.ransac.confidence = profile_.ransac_confidence;
+  pose_options_.ransac.max_iterations = profile_.max_ransac_iterations;
+  pose_options_.ransac.min_iterations = std::min(10, profile_.max_ransac_iterations);
+  pose_options_.final_refine_iterations = profile_.refine_iterations;
+  pose_options_.body_from_cam = camera_.body_from_cam;
+  std::string why;
+  if (!pose_options_.Check(&why)) throw InputError("profile", "pose options: " + why);
+  mc_options_.num_subsets = profile_.monte_carlo_subsets;
+  mc_options_.subset_size = profile_.monte_carlo_subset_size;
+  mc_options_.min_valid_subsets = profile_.monte_carlo_min_valid;
+  if (profile_.monte_carlo_subsets > 0 && !mc_options_.Check(&why))
+    throw InputError("profile", "Monte Carlo options: " + why);
+
+  const size_t num_cutouts = tile.num_cutouts();
+  const size_t max_matches = static_cast<size_t>(profile_.max_matches);
+  const size_t max_cand = static_cast<size_t>(profile_.max_candidates);
+  near_.assign(std::max<size_t>(num_cutouts, 1), 0);
+  ranked_.assign(std::max<size_t>(num_cutouts, 1), {0.0, 0});
+  candidates_.assign(max_cand, 0);
+  spans_.assign(max_cand, DescriptorSpan{});
+  span_xy_.assign(max_cand * static_cast<size_t>(profile_.max_db_features_per_cutout) * 2, 0.f);
+  matches_.assign(max_matches, DescriptorMatch{});
+  point_matches_.assign(max_matches, PointMatch{});
+  keep_.assign(max_matches, 0);
+  x_norm_.assign(max_matches, Vec2::Zero());
+  X_rel_.assign(max_matches, Vec3::Zero());
+  scores_.assign(max_matches, 0.f);
+  corr_cutout_.assign(max_matches, 0);
+  inlier_mask_.assign(max_matches, 0);
+  inliers_per_candidate_.assign(max_cand, 0);
+
+  // The global index is usable if its words are of the query's descriptor kind.
+  global_index_usable_ = tile.num_words() > 0 && tile.vocabulary_descriptor_type() == tile.descriptor_type() &&
+                         static_cast<int>(tile.vocabulary_descriptor_bytes()) >= descriptor_bits_bytes_ &&
+                         tile.vocabulary_descriptor_bytes() % 8 == 0 && tile.word_begin().size() == tile.num_words() + 1;
+  if (global_index_usable_) {
+    word_weight_.assign(tile.num_words(), 0.f);
+    touched_words_.assign(static_cast<size_t>(profile_.max_keypoints), 0);
+    cutout_score_.assign(num_cutouts, 0.f);
+    touched_cutouts_.assign(num_cutouts, 0);
+  }
+}
+
+Localizer::~Localizer() = default;
+
+void Localizer::PrepareRecord(PoseRecord* record) { record->cutout.reserve(256); }
+
+int Localizer::CandidatesNear(double e, double n, double radius_m) {
+  const size_t total = tile_.CutoutsWithin(e, n, radius_m, near_.data(), near_.size());
+  const size_t count = std::min(total, near_.size());
+  const Vec3 origin = tile_.origin();
+  size_t ranked = 0;
+  for (size_t i = 0; i < count; ++i) {
+    const uint32_t c = near_[i];
+    if (tile_.cutout_keypoints(c).empty()) continue;
+    const Vec3 p = tile_.cutout_position_rel(c);
+    const double de = p.x() + origin.x() - e, dn = p.y() + origin.y() - n;
+    ranked_[ranked++] = {de * de + dn * dn, c};
+  }
+  const size_t keep = std::min(ranked, candidates_.size());
+  // Nearest first; ties by cutout index, so the order never depends on the grid.
+  std::partial_sort(ranked_.begin(), ranked_.begin() + static_cast<std::ptrdiff_t>(keep),
+                    ranked_.begin() + static_cast<std::ptrdiff_t>(ranked));
+  for (size_t i = 0; i < keep; ++i) candidates_[i] = ranked_[i].second;
+  return static_cast<int>(keep);
+}
+
+int Localizer::WordOf(const uint8_t* descriptor) const {
+  // Descend the vocabulary tree (schemas/tile.fbs, GlobalIndex): at each
+  // level the nearest child of the node chosen on the level above.
+  const auto sizes = tile_.vocabulary_level_sizes();
+  const uint8_t* centroids = tile_.vocabulary_centroids().data();
+  const size_t stride = tile_.vocabulary_descriptor_bytes();
+  size_t node = 0;
+  for (size_t level = 0; level < sizes.size(); ++level) {
+    const size_t branching = level == 0 ? sizes[0] : sizes[level] / std::max<uint32_t>(sizes[level - 1], 1);
+    const size_t first = level == 0 ? 0 : node * branching;
+    const size_t base = tile_.vocabulary_level_begin(level);
+    size_t best = first;
+    int best_d = 1 << 30;
+    for (size_t j = first; j < first + branching && j < sizes[level]; ++j) {
+      const int d = Hamming(descriptor, centroids + (base + j) * stride, descriptor_bits_bytes_);
+      if (d < best_d) {
+        best_d = d;
+        best = j;
+      }
+    }
+    node = best;
+  }
+  return static_cast<int>(node);
+}
+
+int Localizer::CandidatesGlobal(const PreparedFrame& frame, Deadline deadline) {
+  if (!global_index_usable_) return 0;
+  // tf-idf bag of words, L1 normalised on both sides, scored by the L1
+  // similarity sum_w min(q_w, d_w) (Nister and Stewenius, "Scalable
+  // recognition with a vocabulary tree", CVPR 2006).
+  const auto idf = tile_.word_idf();
+  const auto norms = tile_.cutout_norms();
+  const int nq = frame.features.size();
+  int touched = 0;
+  double total = 0;
+  for (int i = 0; i < nq; ++i) {
+    if ((i & 63) == 0 && deadline.Passed()) break;
+    const int w = WordOf(frame.features.descriptor(i));
+    const float weight = idf.empty() ? 1.f : idf[static_cast<size_t>(w)];
+    if (weight <= 0) continue;
+    if (word_weight_[static_cast<size_t>(w)] == 0.f) touched_words_[static_cast<size_t>(touched++)] = static_cast<uint32_t>(w);
+    word_weight_[static_cast<size_t>(w)] += weight;
+    total += weight;
+  }
+  int scored = 0;
+  for (int k = 0; k < touched; ++k) {
+    const uint32_t w = touched_words_[static_cast<size_t>(k)];
+    const float q = total > 0 ? static_cast<float>(word_weight_[w] / total) : 0.f;
+    word_weight_[w] = 0.f;  // reset for the next frame
+    for (const TilePosting& p : tile_.word_postings(w)) {
+      if (p.cutout >= cutout_score_.size()) continue;
+      const float norm = norms.empty() || norms[p.cutout] <= 0 ? 1.f : norms[p.cutout];
+      if (cutout_score_[p.cutout] == 0.f) touched_cutouts_[static_cast<size_t>(scored++)] = p.cutout;
+      cutout_score_[p.cutout] += std::min(q, p.weight / norm) + 1e-12f;
+    }
+  }
+  size_t ranked = 0;
+  for (int k = 0; k < scored; ++k) {
+    const uint32_t c = touched_cutouts_[static_cast<size_t>(k)];
+    if (!tile_.cutout_keypoints(c).empty()) ranked_[ranked++] = {-static_cast<double>(cutout_score_[c]), c};
+    cutout_score_[c] = 0.f;
+  }
+  const size_t keep = std::min({ranked, candidates_.size(), static_cast<size_t>(profile_.global_candidates)});
+  std::partial_sort(ranked_.begin(), ranked_.begin() + static_cast<std::ptrdiff_t>(keep),
+                    ranked_.begin() + static_cast<std::ptrdiff_t>(ranked));
+  for (size_t i = 0; i < keep; ++i) candidates_[i] = ranked_[i].second;
+  return static_cast<int>(keep);
+}
+
+int Localizer::SelectCandidates(const PreparedFrame& frame, Deadline deadline) {
+  // 1. The last pose, if recent.
+  if (has_prior_ && std::abs(frame.t_s - prior_t_s_) <= profile_.prior_max_age_s) {
+    const int n = CandidatesNear(prior_position_.x(), prior_position_.y(), profile_.candidate_radius_m);
+    if (n > 0) {
+      info_.prior = PriorKind::kLastPose;
+      return n;
+    }
+  }
+  // 2. The frame's GPS fix.
+  if (frame.gps_lat_deg && frame.gps_lon_deg) {
+    const Vec3 w = geodesy_->WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, frame.gps_height_m.value_or(0.0));
+    if (w.allFinite()) {
+      const int n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m);
+      if (n > 0) {
+        info_.prior = PriorKind::kGps;
+        return n;
+      }
+    }
+  }
+  // 3. No prior: the whole tile through the global index.
+  const int n = CandidatesGlobal(frame, deadline);
+  if (n > 0) info_.prior = PriorKind::kGlobal;
+  return n;
+}
+
+void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* times) {
+  info_ = SolveInfo{};
+  out->frame_id = frame.frame_id;
+  out->t_s = frame.t_s;
+  out->status = PoseStatus::kNoMatch;
+  out->source = PoseSource::kNone;
+  out->has_pose = false;
+  out->world_from_cam = Pose{};
+  out->lat_deg = out->lon_deg = out->yaw_deg = 0;
+  out->covariance.setZero();
+  out->inliers = 0;
+  out->cutout.clear();
+  const Deadline deadline = frame.deadline;
+  auto finish = [&](PoseStatus status) {
+    out->status = status;
+    // A frame that used the last pose as its prior and found no pose drops
+    // that prior: the drone may have moved away from it (or it was wrong),
+    // and the next frame starts again from its GPS fix or the global index.
+    if (status != PoseStatus::kOk && info_.prior == PriorKind::kLastPose) has_prior_ = false;
+    out->ms = frame.times[Stage::kCapture] + MsBetween(frame.captured, SteadyClock::now());
+  };
+  if (frame.bad) return finish(PoseStatus::kBadFrame);
+  if (frame.over_budget || deadline.Passed()) {
+    info_.deadline_hit = true;
+    return finish(PoseStatus::kOverBudget);
+  }
+  StageClock clock;
+  uint64_t rng = FrameSeed(profile_.seed, frame.frame_id);
+
+  // ---- candidates ----
+  const int num_candidates = SelectCandidates(frame, deadline);
+  info_.candidates = num_candidates;
+  clock.Lap(times, Stage::kCandidates);
+  if (num_candidates == 0) return finish(deadline.Passed() ? PoseStatus::kOverBudget : PoseStatus::kNoCandidates);
+
+  // ---- matching ----
+  const int max_db = profile_.max_db_features_per_cutout;
+  for (int k = 0; k < num_candidates; ++k) {
+    const uint32_t c = candidates_[static_cast<size_t>(k)];
+    const auto kps = tile_.cutout_keypoints(c);
+    // A cutout with more features than the capacity is matched on its first
+    // max_db_features_per_cutout (the builder stores the strongest first).
+    const int count = static_cast<int>(std::min<size_t>(kps.size(), static_cast<size_t>(max_db)));
+    float* xy = span_xy_.data() + static_cast<size_t>(k) * static_cast<size_t>(max_db) * 2;
+    for (int i = 0; i < count; ++i) {
+      xy[2 * i] = kps[static_cast<size_t>(i)].x;
+      xy[2 * i + 1] = kps[static_cast<size_t>(i)].y;
+    }
+    DescriptorSpan& s = spans_[static_cast<size_t>(k)];
+    s.data = tile_.cutout_descriptors(c).data();
+    s.count = count;
+    s.stride_bytes = static_cast<int>(tile_.descriptor_bytes());
+    s.xy = xy;
+  }
+  const MatchReport mr = matcher_.Match(frame.features.descriptors(), frame.features.size(), kDescriptorStrideBytes,
+                                        spans_.data(), num_candidates, matches_.data(),
+                                        static_cast<int>(matches_.size()), deadline.at);
+  if (mr.status == MatchStatus::kOverBudget) info_.deadline_hit = true;
+  const int num_matches = mr.matches;
+  info_.matches = num_matches;
+  clock.Lap(times, Stage::kMatch);
+  if (num_matches == 0) return finish(info_.deadline_hit ? PoseStatus::kOverBudget : PoseStatus::kNoMatch);
+
+  // ---- verification, per candidate (matches come grouped by candidate) ----
+  const Keypoint* qk = frame.features.keypoints();
+  const bool verify = profile_.verify_neighbourhood || profile_.verify_homography;
+  int best_group = -1, best_group_kept = 0;
+  for (int begin = 0; begin < num_matches;) {
+    const int group = matches_[static_cast<size_t>(begin)].cutout;
+    int end = begin;
+    while (end < num_matches && matches_[static_cast<size_t>(end)].cutout == group) ++end;
+    const int count = end - begin;
+    const float* xy = spans_[static_cast<size_t>(group)].xy;
+    int kept = 0;
+    if (verify && !info_.deadline_hit) {
+      for (int i = 0; i < count; ++i) {
+        const DescriptorMatch& m = matches_[static_cast<size_t>(begin + i)];
+        PointMatch& p = point_matches_[static_cast<size_t>(i)];
+        p.xa = qk[m.query].x;
+        p.ya = qk[m.query].y;
+        p.xb = xy[2 * m.db];
+        p.yb = xy[2 * m.db + 1];
+      }
+      const VerifyReport vr = verifier_.Verify(point_matches_.data(), count, keep_.data() + begin, deadline.at);
+      if (vr.status == VerifyStatus::kOverBudget) info_.deadline_hit = true;
+      if (vr.status == VerifyStatus::kOk && vr.kept >= profile_.verify_min_matches) {
+        kept = vr.kept;
+      } else {
+        std::fill(keep_.begin() + begin, keep_.begin() + end, uint8_t{0});
+      }
+    } else if (!verify) {
+      std::fill(keep_.begin() + begin, keep_.begin() + end, uint8_t{1});
+      kept = count;
+    } else {
+      std::fill(keep_.begin() + begin, keep_.begin() + end, uint8_t{0});
+    }
+    if (kept > best_group_kept) {
+      best_group_kept = kept;
+      best_group = group;
+    }
+    begin = end;
+  }
+  clock.Lap(times, Stage::kVerify);
+
+  // ---- 2D-3D ----
+  const auto points = tile_.points3d();
+  int n = 0;
+  for (int i = 0; i < num_matches; ++i) {
+    if (!keep_[static_cast<size_t>(i)]) continue;
+    const DescriptorMatch& m = matches_[static_cast<size_t>(i)];
+    if (!profile_.pool_candidates && m.cutout != best_group) continue;
+    const size_t feature = tile_.cutout_keypoints(candidates_[static_cast<size_t>(m.cutout)]).data() -
+                           tile_.keypoints().data() + static_cast<size_t>(m.db);
+    const TilePoint3f& P = points[feature];
+    const Vec3 X(P.x, P.y, P.z);
+    if (!X.allFinite()) continue;
+    const Keypoint& kp = qk[m.query];
+    x_norm_[static_cast<size_t>(n)] =
+        Vec2((kp.x - undistorted_.cx) / undistorted_.fx, (kp.y - undistorted_.cy) / undistorted_.fy);
+    X_rel_[static_cast<size_t>(n)] = X;
+    scores_[static_cast<size_t>(n)] = -static_cast<float>(m.distance);
+    corr_cutout_[static_cast<size_t>(n)] = m.cutout;
+    ++n;
+  }
+  info_.verified = n;
+  if (n == 0) return finish(info_.deadline_hit ? PoseStatus::kOverBudget : PoseStatus::kNoMatch);
+  if (n < profile_.min_inliers) return finish(info_.deadline_hit ? PoseStatus::kOverBudget : PoseStatus::kTooFewInliers);
+
+  // ---- robust pose ----
+  const AbsolutePoseResult pr = estimator_.Estimate(x_norm_.data(), X_rel_.data(), n, scores_.data(), pose_options_,
+                                                    deadline.at, rng, inlier_mask_.data());
+  info_.termination = pr.termination;
+  info_.inliers = pr.num_inliers;
+  if (pr.termination == RansacTermination::kDeadline) info_.deadline_hit = true;
+  clock.Lap(times, Stage::kPose);
+  if (!pr.success) return finish(info_.deadline_hit ? PoseStatus::kOverBudget : PoseStatus::kTooFewInliers);
+  if (pr.num_inliers < profile_.min_inliers) return finish(PoseStatus::kTooFewInliers);
+  const Vec3 origin = tile_.origin();
+  Pose pose = pr.world_from_cam;
+  pose.position += origin;
+
+  // The matched cutout: the candidate that gave most inliers.
+  std::fill(inliers_per_candidate_.begin(), inliers_per_candidate_.end(), 0);
+  for (int i = 0; i < n; ++i)
+    if (inlier_mask_[static_cast<size_t>(i)]) ++inliers_per_candidate_[static_cast<size_t>(corr_cutout_[static_cast<size_t>(i)])];
+  int best = 0;
+  for (int k = 1; k < num_candidates; ++k)
+    if (inliers_per_candidate_[static_cast<size_t>(k)] > inliers_per_candidate_[static_cast<size_t>(best)]) best = k;
+  const uint32_t matched_cutout = candidates_[static_cast<size_t>(best)];
+
+  // ---- covariance ----
+  info_.analytic_valid = pr.covariance_valid && pr.enu_yaw_covariance.allFinite();
+  Eigen::Matrix4d cov = pr.enu_yaw_covariance;
+  bool have_cov = info_.analytic_valid;
+  if (profile_.covariance != "analytic" && profile_.monte_carlo_subsets > 0 && !deadline.Passed()) {
+    const EnuYawCovariance mc = estimator_.MonteCarloCovariance(mc_options_, deadline.at, rng);
+    if (mc.deadline_hit) info_.deadline_hit = true;
+    info_.monte_carlo_valid = mc.valid && mc.covariance.allFinite();
+    if (info_.monte_carlo_valid) {
+      const bool take_mc = profile_.covariance == "monte_carlo" || !have_cov ||
+                           mc.covariance.topLeftCorner<3, 3>().trace() > cov.topLeftCorner<3, 3>().trace();
+      if (take_mc) {
+        cov = mc.covariance;
+        have_cov = true;
+        info_.reported_monte_carlo = true;
+      }
+    }
+  }
+  cov *= profile_.covariance_scale;
+  clock.Lap(times, Stage::kCovariance);
+
+  // ---- plausibility ----
+  out->inliers = pr.num_inliers;
+  const TileCutoutView cutout = tile_.cutout(matched_cutout);
+  out->cutout.assign(cutout.id.data(), cutout.id.size());  // within the reserved capacity: no allocation
+  const Vec3 cutout_camera = cutout.world_from_cam.position;
+  info_.distance_to_cutout_m = (pose.position - cutout_camera).norm();
+  PoseStatus status = PoseStatus::kOk;
+  if (!pose.position.allFinite() || !pose.world_from_cam.allFinite() ||
+      info_.distance_to_cutout_m > profile_.max_distance_to_cutout_m) {
+    status = PoseStatus::kImplausible;
+  } else {
+    const double pano_u = tile_.panorama(cutout.panorama).world_from_pano.position.z();
+    const double ground_u = pano_u - profile_.pano_height_above_ground_m;
+    const double height = pose.position.z() - ground_u;
+    if (height < profile_.min_height_above_ground_m || height > profile_.max_height_above_ground_m) {
+      status = PoseStatus::kImplausible;
+    } else {
+      // Inside a building: the tile has no footprints, so this is judged
+      // from the inlier points, which lie on surfaces the cutout's camera
+      // sees. A fix that sees most of them from the opposite side
+      // (horizontal viewing directions more than 135 deg apart) is behind
+      // those facades, i.e. inside the block.
+      int behind = 0, counted = 0;
+      const Vec3 cam_rel = pose.position - origin, cut_rel = cutout_camera - origin;
+      for (int i = 0; i < n; ++i) {
+        if (!inlier_mask_[static_cast<size_t>(i)]) continue;
+        const Vec3& X = X_rel_[static_cast<size_t>(i)];
+        const Vec2 a(cam_rel.x() - X.x(), cam_rel.y() - X.y());
+        const Vec2 b(cut_rel.x() - X.x(), cut_rel.y() - X.y());
+        const double na = a.norm(), nb = b.norm();
+        if (na < 1e-6 || nb < 1e-6) continue;
+        ++counted;
+        if (a.dot(b) < -0.70710678 * na * nb) ++behind;
+      }
+      if (counted > 0 && 2 * behind > counted) status = PoseStatus::kImplausible;
+    }
+  }
+  if (status == PoseStatus::kOk) {
+    if (!have_cov) {
+      status = PoseStatus::kUncertain;
+    } else {
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov.topLeftCorner<3, 3>(), Eigen::EigenvaluesOnly);
+      const double max_var = eig.eigenvalues().maxCoeff();
+      if (!(max_var <= profile_.max_position_sigma_m * profile_.max_position_sigma_m) ||
+          !(cov(3, 3) <= profile_.max_yaw_sigma_deg * profile_.max_yaw_sigma_deg))
+        status = PoseStatus::kUncertain;
+    }
+  }
+  if (status != PoseStatus::kOk) {
+    clock.Lap(times, Stage::kOutput);
+    return finish(status);
+  }
+
+  // ---- output ----
+  out->has_pose = true;
+  out->source = PoseSource::kGlobal;
+  out->world_from_cam = pose;
+  const Vec3 llh = geodesy_->Wgs84FromWorld(pose.position);
+  out->lat_deg = llh.x();
+  out->lon_deg = llh.y();
+  out->yaw_deg = BodyYawDeg(pose.world_from_cam, camera_.body_from_cam);
+  out->covariance = cov;
+  has_prior_ = true;
+  prior_position_ = pose.position;
+  prior_t_s_ = frame.t_s;
+  clock.Lap(times, Stage::kOutput);
+  finish(PoseStatus::kOk);
+}
+
+}  // namespace mavloc

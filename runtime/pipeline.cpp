@@ -1,0 +1,179 @@
+#include "runtime/pipeline.h"
+
+#include <condition_variable>
+#include <cstdio>
+#include <exception>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+namespace mavloc {
+namespace {
+
+// Everything the solver side does with one prepared frame.
+class Emitter {
+ public:
+  Emitter(Localizer& localizer, PosesSink& sink, const PipelineOptions& options, TimingCounters* counters,
+          PipelineStats* stats)
+      : localizer_(localizer), sink_(sink), options_(options), counters_(counters), stats_(stats) {
+    Localizer::PrepareRecord(&record_);
+  }
+
+  void Emit(const PreparedFrame& frame) {
+    StageTimes times = frame.times;
+    localizer_.Solve(frame, &record_, &times);
+    StageClock clock;
+    if (sink_.Write(record_))
+      ++stats_->rows_written;
+    else
+      ++stats_->write_errors;
+    clock.Lap(&times, Stage::kOutput);
+    times[Stage::kTotal] = record_.ms;
+    counters_->Add(times);
+    ++stats_->frames;
+    ++stats_->by_status[static_cast<int>(record_.status)];
+    if (record_.status == PoseStatus::kBadFrame) {
+      if (logged_ < options_.max_logged_messages)
+        std::fprintf(stderr, "mavloc-localize: bad frame %lld: %s\n", frame.frame_id, frame.message.c_str());
+      else if (logged_ == options_.max_logged_messages)
+        std::fprintf(stderr, "mavloc-localize: more bad frames; only counted from now on\n");
+      ++logged_;
+    }
+    if (options_.verbose) {
+      const SolveInfo& i = localizer_.last_info();
+      std::fprintf(stderr, "frame %lld: %s prior=%s cand=%d matches=%d verified=%d inliers=%d %s%.1f ms\n",
+                   frame.frame_id, ToString(record_.status), PriorKindName(i.prior), i.candidates, i.matches,
+                   i.verified, i.inliers, i.deadline_hit ? "deadline " : "", record_.ms);
+    }
+  }
+
+ private:
+  Localizer& localizer_;
+  PosesSink& sink_;
+  const PipelineOptions& options_;
+  TimingCounters* counters_;
+  PipelineStats* stats_;
+  PoseRecord record_;
+  int logged_ = 0;
+};
+
+// A fixed-capacity FIFO of slot indices (no allocation after construction).
+class IndexQueue {
+ public:
+  explicit IndexQueue(int capacity) : items_(static_cast<size_t>(capacity)) {}
+  bool empty() const { return size_ == 0; }
+  void Push(int v) {
+    items_[(head_ + size_) % items_.size()] = v;
+    ++size_;
+  }
+  int Pop() {
+    const int v = items_[head_];
+    head_ = (head_ + 1) % items_.size();
+    --size_;
+    return v;
+  }
+
+ private:
+  std::vector<int> items_;
+  size_t head_ = 0, size_ = 0;
+};
+
+}  // namespace
+
+PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& localizer, PosesSink& sink,
+                          const RuntimeProfile& profile, const PipelineOptions& options, TimingCounters* counters) {
+  PipelineStats stats;
+  const SteadyClock::time_point start = SteadyClock::now();
+  Emitter emitter(localizer, sink, options, counters, &stats);
+  Frame frame;
+
+  if (options.threads <= 1) {
+    PreparedFrame slot(profile.max_keypoints);
+    for (;;) {
+      const FrameRead read = source.Next(&frame);
+      if (read == FrameRead::kEnd) break;
+      front.Prepare(read, frame, &slot);
+      emitter.Emit(slot);
+    }
+    stats.wall_s = MsBetween(start, SteadyClock::now()) / 1000.0;
+    return stats;
+  }
+
+  // ---- two threads ----
+  const int slots_count = std::max(2, options.ring_slots);
+  std::vector<std::unique_ptr<PreparedFrame>> slots;
+  for (int i = 0; i < slots_count; ++i) slots.push_back(std::make_unique<PreparedFrame>(profile.max_keypoints));
+  IndexQueue free_slots(slots_count), ready(slots_count + 1);
+  for (int i = 0; i < slots_count; ++i) free_slots.Push(i);
+  constexpr int kEndMarker = -1;
+  std::mutex mutex;
+  std::condition_variable slot_freed, slot_ready;
+  bool stop = false;  // the solver side failed: the producer ends
+  std::exception_ptr producer_error;
+
+  std::thread producer([&] {
+    try {
+      for (;;) {
+        int index;
+        {
+          std::unique_lock<std::mutex> lock(mutex);
+          slot_freed.wait(lock, [&] { return !free_slots.empty() || stop; });
+          if (stop) break;
+          index = free_slots.Pop();
+        }
+        const FrameRead read = source.Next(&frame);
+        if (read == FrameRead::kEnd) {
+          std::lock_guard<std::mutex> lock(mutex);
+          free_slots.Push(index);
+          break;
+        }
+        front.Prepare(read, frame, slots[static_cast<size_t>(index)].get());
+        {
+          std::lock_guard<std::mutex> lock(mutex);
+          ready.Push(index);
+        }
+        slot_ready.notify_one();
+      }
+    } catch (...) {
+      producer_error = std::current_exception();
+    }
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      ready.Push(kEndMarker);
+    }
+    slot_ready.notify_one();
+  });
+
+  try {
+    for (;;) {
+      int index;
+      {
+        std::unique_lock<std::mutex> lock(mutex);
+        slot_ready.wait(lock, [&] { return !ready.empty(); });
+        index = ready.Pop();
+      }
+      if (index == kEndMarker) break;
+      emitter.Emit(*slots[static_cast<size_t>(index)]);
+      {
+        std::lock_guard<std::mutex> lock(mutex);
+        free_slots.Push(index);
+      }
+      slot_freed.notify_one();
+    }
+  } catch (...) {
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      stop = true;
+    }
+    slot_freed.notify_one();
+    producer.join();
+    throw;
+  }
+  producer.join();
+  if (producer_error) std::rethrow_exception(producer_error);
+  stats.wall_s = MsBetween(start, SteadyClock::now()) / 1000.0;
+  return stats;
+}
+
+}  // namespace mavloc

@@ -1,0 +1,54 @@
+// The run loop of mavloc-localize: frames from a FrameSource through the
+// FrontEnd and the Localizer into the PosesSink, one row per input frame in
+// input order, with per-stage timing counters.
+//
+// threads = 1: capture, front end and solver in turn on the calling thread.
+// threads = 2: a producer thread captures, undistorts and extracts features
+//   of frame k+1 into a fixed ring of PreparedFrame slots (allocated at
+//   start-up, profile.ring_slots of them) while the calling thread matches
+//   and solves frame k. The producer waits for a free slot (it never drops a
+//   frame: every frame gets a row). A frame's deadline starts when the
+//   source delivers it, so a frame that waited in the ring past its deadline
+//   is over_budget at once and costs the solver nothing: a late frame never
+//   delays the next one by more than the check.
+//
+// Determinism: features depend on the image only, the solver runs frames in
+// input order and carries only its last pose between them, and each frame's
+// RNG is seeded from (seed, frame_id). So the output does not depend on
+// thread timing except through deadlines that are actually hit; with
+// budget_ms = 0 (unlimited, mavloc-localize --deterministic) two runs give
+// identical poses.csv apart from the wall-time column `ms`.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "runtime/budget.h"
+#include "runtime/frame_source.h"
+#include "runtime/localizer.h"
+#include "runtime/poses_sink.h"
+#include "runtime/profile.h"
+
+namespace mavloc {
+
+struct PipelineStats {
+  long long frames = 0;
+  long long by_status[8] = {};  // indexed by PoseStatus
+  long long rows_written = 0;
+  long long write_errors = 0;
+  double wall_s = 0;
+};
+
+struct PipelineOptions {
+  int threads = 2;
+  int ring_slots = 3;
+  int max_logged_messages = 10;  // bad-frame messages printed to stderr, then only counted
+  bool verbose = false;          // one line per frame on stderr
+};
+
+// Runs until the source ends. The caller closes the sink. Throws only for
+// errors that stop the whole run (none per frame).
+PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& localizer, PosesSink& sink,
+                          const RuntimeProfile& profile, const PipelineOptions& options, TimingCounters* counters);
+
+}  // namespace mavloc

@@ -1,0 +1,682 @@
+// Tests of the runtime localizer (issue 5): profile parsing and refusals,
+// frame sources with bad frames, camera/frame size mismatch, a tile of
+// another schema version, the zero-allocation steady state from matching to
+// output, determinism, and the two-thread pipeline.
+//
+// The synthetic scene is built here: a street with a textured facade plane,
+// database cutouts looking at it with random but consistent binary
+// descriptors tied to 3D points on the facade, and drone frames that see
+// the same points (projected, with noise, a few flipped descriptor bits and
+// outliers).
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <new>
+#include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "builder/tile_writer.h"
+#include "common/dataset_io.h"
+#include "common/error.h"
+#include "common/geodesy.h"
+#include "common/random.h"
+#include "common/tile_reader.h"
+#include "runtime/budget.h"
+#include "runtime/frame_source.h"
+#include "runtime/localizer.h"
+#include "runtime/pipeline.h"
+#include "runtime/poses_sink.h"
+#include "runtime/profile.h"
+#include "tests/test_util.h"
+
+// ---- counting allocator (this test binary only) ------------------------------
+namespace {
+std::atomic<bool> g_count_allocations{false};
+std::atomic<long long> g_allocations{0};
+void* CountedAlloc(size_t n) {
+  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  void* p = std::malloc(n ? n : 1);
+  if (!p) throw std::bad_alloc();
+  return p;
+}
+void* CountedAlignedAlloc(size_t n, std::align_val_t a) {
+  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  const size_t align = std::max(static_cast<size_t>(a), sizeof(void*));
+  void* p = nullptr;
+  if (posix_memalign(&p, align, n ? n : 1) != 0) throw std::bad_alloc();
+  return p;
+}
+}  // namespace
+void* operator new(size_t n) { return CountedAlloc(n); }
+void* operator new[](size_t n) { return CountedAlloc(n); }
+void* operator new(size_t n, const std::nothrow_t&) noexcept {
+  try {
+    return CountedAlloc(n);
+  } catch (...) {
+    return nullptr;
+  }
+}
+void* operator new[](size_t n, const std::nothrow_t&) noexcept {
+  try {
+    return CountedAlloc(n);
+  } catch (...) {
+    return nullptr;
+  }
+}
+void* operator new(size_t n, std::align_val_t a) { return CountedAlignedAlloc(n, a); }
+void* operator new[](size_t n, std::align_val_t a) { return CountedAlignedAlloc(n, a); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, size_t) noexcept { std::free(p); }
+void operator delete[](void* p, size_t) noexcept { std::free(p); }
+void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete(void* p, size_t, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, size_t, std::align_val_t) noexcept { std::free(p); }
+
+namespace mavloc {
+namespace {
+
+using testing::ScratchDir;
+using testing::TestSeed;
+using testing::WriteText;
+
+// ---- the synthetic scene -----------------------------------------------------------
+
+// A facade plane N = kFacadeN (absolute: origin + it), facing south, seen by
+// cutouts on the street at N = 0.
+const Vec3 kOrigin(683000.0, 247000.0, 400.0);
+constexpr double kFacadeN = 15.0;
+constexpr double kFacadeMinE = -70, kFacadeMaxE = 70, kFacadeMinU = 0, kFacadeMaxU = 18;
+constexpr int kDescriptorBytesUsed = 32;  // ORB
+
+Mat3 WorldFromCamYawPitch(double yaw_deg, double pitch_deg) {
+  return WorldFromBody({yaw_deg, pitch_deg, 0}) * BodyFromCamDefault();
+}
+
+// Ray from a camera through a pixel hits the facade: returns false if not
+// (behind, or outside the facade rectangle). Relative coordinates.
+bool HitFacade(const Pose& cam_rel, const PinholeCamera& camera, const Vec2& pixel, Vec3* hit) {
+  const Vec3 ray = cam_rel.world_from_cam * camera.Unproject(pixel);
+  if (ray.y() <= 1e-6) return false;
+  const double t = (kFacadeN - cam_rel.position.y()) / ray.y();
+  const Vec3 p = cam_rel.position + t * ray;
+  if (p.x() < kFacadeMinE || p.x() > kFacadeMaxE || p.z() < kFacadeMinU || p.z() > kFacadeMaxU) return false;
+  *hit = p;
+  return true;
+}
+
+struct ScenePoint {
+  Vec3 rel;              // relative to kOrigin
+  uint8_t desc[64] = {};  // random, zero padded
+};
+
+struct Scene {
+  std::vector<ScenePoint> points;
+  TileContent content;
+  PinholeCamera cutout_camera = PinholeCamera::Centred(640, 360, 90);
+};
+
+// Cutouts every 20 m along the street looking north (pitch 10 deg), each
+// with points_per_cutout random facade points of its own.
+Scene MakeScene(uint64_t seed, int points_per_cutout = 300, int num_cutouts = 7) {
+  Scene s;
+  uint64_t rng = seed;
+  TileContent& c = s.content;
+  c.crs = "EPSG:21781";
+  c.origin = kOrigin;
+  c.descriptor_type = fb::DescriptorType::OrbBinary;
+  c.descriptor_bytes = 64;
+  c.grid_cell_m = 25;
+  for (int k = 0; k < num_cutouts; ++k) {
+    const double e = -60.0 + 20.0 * k;
+    TileContentPanorama pano;
+    pano.id = "pano" + std::to_string(k);
+    pano.world_from_pano.position = kOrigin + Vec3(e, 0, 2.5);
+    pano.geotag_world_from_pano = pano.world_from_pano;
+    pano.refined = true;
+    c.panoramas.push_back(pano);
+    TileContentCutout cut;
+    cut.id = "pano" + std::to_string(k) + "_y000_p10";
+    cut.panorama = static_cast<uint32_t>(k);
+    cut.pitch_deg = 10;
+    cut.hfov_deg = 90;
+    cut.width = 640;
+    cut.height = 360;
+    cut.fx = s.cutout_camera.fx;
+    cut.fy = s.cutout_camera.fy;
+    cut.cx = s.cutout_camera.cx;
+    cut.cy = s.cutout_camera.cy;
+    Pose cam_rel{WorldFromCamYawPitch(0, 10), Vec3(e, 0, 2.5)};
+    cut.world_from_cam = Pose{cam_rel.world_from_cam, cam_rel.position + kOrigin};
+    cut.feature_begin = static_cast<uint32_t>(c.keypoints.size());
+    int made = 0;
+    while (made < points_per_cutout) {
+      const Vec2 px(RandomUniform(rng, 0, 639), RandomUniform(rng, 0, 359));
+      Vec3 hit;
+      if (!HitFacade(cam_rel, s.cutout_camera, px, &hit)) continue;
+      ScenePoint sp;
+      sp.rel = hit;
+      for (int b = 0; b < kDescriptorBytesUsed; b += 8) {
+        const uint64_t r = RandomU64(rng);
+        std::memcpy(sp.desc + b, &r, 8);
+      }
+      TileKeypoint kp;
+      kp.x = static_cast<float>(px.x());
+      kp.y = static_cast<float>(px.y());
+      kp.size = 31;
+      kp.angle = 0;
+      kp.response = 1;
+      c.keypoints.push_back(kp);
+      c.descriptors.insert(c.descriptors.end(), sp.desc, sp.desc + 64);
+      c.points3d.push_back(TilePoint3f{static_cast<float>(hit.x()), static_cast<float>(hit.y()),
+                                       static_cast<float>(hit.z())});
+      s.points.push_back(sp);
+      ++made;
+    }
+    cut.feature_count = static_cast<uint32_t>(made);
+    c.cutouts.push_back(cut);
+  }
+  return s;
+}
+
+// The drone's camera: undistorted, 640 x 360, 80 deg.
+PinholeCamera DroneCamera() { return PinholeCamera::Centred(640, 360, 80); }
+
+// Fills a PreparedFrame as the front end would for a drone at pose_rel.
+void MakeFrame(const Scene& s, const Pose& pose_rel, long long frame_id, uint64_t& rng, const Geodesy& geo,
+               PreparedFrame* f) {
+  f->frame_id = frame_id;
+  f->t_s = 0.1 * static_cast<double>(frame_id);
+  f->bad = f->over_budget = false;
+  f->message.clear();
+  f->captured = SteadyClock::now();
+  f->deadline = Deadline::Unlimited();
+  f->times = StageTimes{};
+  const Vec3 llh = geo.Wgs84FromWorld(pose_rel.position + kOrigin + Vec3(2.0, -1.5, 0));  // a GPS 2.5 m off
+  f->gps_lat_deg = llh.x();
+  f->gps_lon_deg = llh.y();
+  f->gps_height_m = llh.z();
+  f->features.Clear(FeatureType::kOrb);
+  const PinholeCamera cam = DroneCamera();
+  for (const ScenePoint& p : s.points) {
+    Vec2 px;
+    if (!cam.Project(pose_rel.CamFromWorld(p.rel), &px)) continue;
+    if (px.x() < 0 || px.y() < 0 || px.x() > 639 || px.y() > 359) continue;
+    Keypoint kp;
+    kp.x = static_cast<float>(px.x() + 0.5 * RandomGaussian(rng));
+    kp.y = static_cast<float>(px.y() + 0.5 * RandomGaussian(rng));
+    kp.size_px = 31;
+    uint8_t d[64];
+    std::memcpy(d, p.desc, 64);
+    for (int flip = 0; flip < 3; ++flip) {
+      const uint32_t bit = RandomIndex(rng, kDescriptorBytesUsed * 8);
+      d[bit / 8] ^= static_cast<uint8_t>(1u << (bit % 8));
+    }
+    if (!f->features.Push(kp, d, kDescriptorBytesUsed)) break;
+  }
+  // Outliers: random keypoints with random descriptors.
+  for (int i = 0; i < 100; ++i) {
+    Keypoint kp;
+    kp.x = static_cast<float>(RandomUniform(rng, 0, 639));
+    kp.y = static_cast<float>(RandomUniform(rng, 0, 359));
+    uint8_t d[64] = {};
+    for (int b = 0; b < kDescriptorBytesUsed; b += 8) {
+      const uint64_t r = RandomU64(rng);
+      std::memcpy(d + b, &r, 8);
+    }
+    if (!f->features.Push(kp, d, kDescriptorBytesUsed)) break;
+  }
+}
+
+// A drone pose along the street: 4-8 m from the facade, 4-9 m up, looking
+// roughly north and slightly down.
+Pose DronePose(uint64_t& rng, double e) {
+  const double yaw = RandomUniform(rng, -12, 12), pitch = RandomUniform(rng, -8, 4);
+  Pose p;
+  p.world_from_cam = WorldFromCamYawPitch(yaw, pitch);
+  p.position = Vec3(e, RandomUniform(rng, 7, 11), RandomUniform(rng, 4, 9));
+  return p;
+}
+
+CameraInfo DroneCameraInfo() {
+  CameraInfo info;
+  info.camera = DroneCamera();
+  return info;
+}
+
+RuntimeProfile TestProfile() {
+  RuntimeProfile p;
+  p.budget_ms = 0;
+  p.max_keypoints = 1500;
+  p.monte_carlo_subsets = 100;
+  return p;
+}
+
+std::string WriteSceneTile(const ScratchDir& dir, const Scene& s, const std::string& name = "tile.mavdb") {
+  const std::string path = dir.File(name);
+  WriteTile(path, s.content);
+  return path;
+}
+
+// ---- profile --------------------------------------------------------------------------
+
+TEST(RuntimeProfile, DefaultYamlEqualsCompiledDefaults) {
+  const std::string path = std::string(MAVLOC_SOURCE_DIR) + "/firmware_cfg/profiles/default.yaml";
+  const RuntimeProfile loaded = RuntimeProfile::Load(path);
+  EXPECT_EQ(loaded.ToYaml(), RuntimeProfile{}.ToYaml());
+  EXPECT_EQ(RuntimeProfile{}.Check(), "");
+}
+
+TEST(RuntimeProfile, RoundTripAndOverrides) {
+  ScratchDir dir("profile");
+  RuntimeProfile p;
+  p.budget_ms = 75.5;
+  p.threads = 1;
+  p.seed = 12345678901234ull;
+  p.match_mutual = false;
+  p.covariance = "analytic";
+  WriteText(dir.File("p.yaml"), p.ToYaml());
+  const RuntimeProfile q = RuntimeProfile::Load(dir.File("p.yaml"));
+  EXPECT_EQ(q.ToYaml(), p.ToYaml());
+  EXPECT_EQ(q.seed, 12345678901234ull);
+  EXPECT_FALSE(q.match_mutual);
+  // Absent keys keep the defaults.
+  WriteText(dir.File("partial.yaml"), "%YAML:1.0\n---\nbudget_ms: 50\n");
+  const RuntimeProfile r = RuntimeProfile::Load(dir.File("partial.yaml"));
+  EXPECT_EQ(r.budget_ms, 50);
+  EXPECT_EQ(r.max_keypoints, RuntimeProfile{}.max_keypoints);
+}
+
+TEST(RuntimeProfile, CheckRefusesOutOfRangeFields) {
+  struct Case {
+    const char* field;
+    void (*set)(RuntimeProfile&);
+  };
+  const Case cases[] = {
+      {"budget_ms", [](RuntimeProfile& p) { p.budget_ms = -1; }},
+      {"threads", [](RuntimeProfile& p) { p.threads = 3; }},
+      {"ring_slots", [](RuntimeProfile& p) { p.ring_slots = 1; }},
+      {"max_keypoints", [](RuntimeProfile& p) { p.max_keypoints = 0; }},
+      {"max_candidates", [](RuntimeProfile& p) { p.max_candidates = 0; }},
+      {"global_candidates", [](RuntimeProfile& p) { p.global_candidates = 100; }},
+      {"match_ratio", [](RuntimeProfile& p) { p.match_ratio = 1.5f; }},
+      {"reprojection_threshold_px", [](RuntimeProfile& p) { p.reprojection_threshold_px = 0; }},
+      {"ransac_confidence", [](RuntimeProfile& p) { p.ransac_confidence = 1; }},
+      {"min_inliers", [](RuntimeProfile& p) { p.min_inliers = 3; }},
+      {"monte_carlo_subset_size", [](RuntimeProfile& p) { p.monte_carlo_subset_size = 3; }},
+      {"covariance", [](RuntimeProfile& p) { p.covariance = "bayes"; }},
+      {"max_distance_to_cutout_m", [](RuntimeProfile& p) { p.max_distance_to_cutout_m = 0; }},
+      {"max_height_above_ground_m", [](RuntimeProfile& p) { p.max_height_above_ground_m = -5; }},
+  };
+  for (const Case& c : cases) {
+    RuntimeProfile p;
+    c.set(p);
+    const std::string why = p.Check();
+    EXPECT_NE(why.find(c.field), std::string::npos) << c.field << ": '" << why << "'";
+  }
+}
+
+TEST(RuntimeProfile, LoadRefusesBadFiles) {
+  ScratchDir dir("profile_bad");
+  auto expect_refused = [&](const std::string& text, const std::string& needle) {
+    WriteText(dir.File("p.yaml"), text);
+    try {
+      RuntimeProfile::Load(dir.File("p.yaml"));
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+      EXPECT_EQ(e.file(), dir.File("p.yaml"));
+    }
+  };
+  expect_refused("%YAML:1.0\n---\nbudget_msec: 10\n", "unknown key 'budget_msec'");
+  expect_refused("%YAML:1.0\n---\nthreads: two\n", "threads");
+  expect_refused("%YAML:1.0\n---\nthreads: 1.5\n", "threads");
+  expect_refused("%YAML:1.0\n---\nmatch_mutual: maybe\n", "match_mutual");
+  expect_refused("%YAML:1.0\n---\nthreads: 7\n", "threads must be 1 or 2");
+  expect_refused("%YAML:1.0\n---\nbudget_ms: [1, 2\n", "YAML");
+  EXPECT_THROW(RuntimeProfile::Load(dir.File("absent.yaml")), InputError);
+}
+
+// ---- budget ----------------------------------------------------------------------
+
+TEST(RuntimeBudget, DeadlinesAndPercentiles) {
+  EXPECT_FALSE(Deadline::Unlimited().Passed());
+  EXPECT_TRUE(Deadline::After(SteadyClock::now(), 0).unlimited());
+  EXPECT_TRUE(Deadline::After(SteadyClock::now() - std::chrono::seconds(1), 10).Passed());
+  EXPECT_FALSE(Deadline::After(SteadyClock::now(), 60000).Passed());
+  TimingCounters t(64);
+  for (int i = 1; i <= 100; ++i) t.Add(Stage::kMatch, i);  // the ring keeps the last 64: 37..100
+  const auto s = t.Summarise(Stage::kMatch);
+  EXPECT_EQ(s.samples, 100u);
+  EXPECT_DOUBLE_EQ(s.median_ms, 68.5);
+  EXPECT_DOUBLE_EQ(s.p99_ms, 100);
+  EXPECT_DOUBLE_EQ(s.max_ms, 100);
+  EXPECT_NE(t.Table().find("match"), std::string::npos);
+  EXPECT_EQ(t.Summarise(Stage::kPose).samples, 0u);
+}
+
+// ---- frame sources and bad input ------------------------------------------------------
+
+cv::Mat NoiseImage(int w, int h, uint64_t seed) {
+  cv::Mat img(h, w, CV_8UC1);
+  uint64_t rng = seed;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) img.at<uint8_t>(y, x) = static_cast<uint8_t>(RandomU64(rng) & 0xFF);
+  cv::GaussianBlur(img, img, cv::Size(5, 5), 1.5);
+  return img;
+}
+
+// A flight folder: frames 0 ok, 1 missing, 2 corrupt PNG, 3 truncated JPEG, 4 ok.
+void MakeBadFlight(const ScratchDir& dir, int image_w, int image_h) {
+  namespace fs = std::filesystem;
+  fs::create_directories(dir.path() / "images");
+  CameraInfo cam = DroneCameraInfo();
+  WriteCameraYaml(dir.File("camera.yaml"), cam);
+  const cv::Mat img = NoiseImage(image_w, image_h, 7);
+  cv::imwrite(dir.File("images/f0.png"), img);
+  cv::imwrite(dir.File("images/f4.png"), img);
+  WriteText(dir.File("images/f2.png"), std::string("\x89PNG\r\n\x1a\nthis is not really a png", 33));
+  std::vector<uchar> jpg;
+  cv::imencode(".jpg", img, jpg);
+  WriteText(dir.File("images/f3.jpg"), std::string(reinterpret_cast<const char*>(jpg.data()), jpg.size() / 2));
+  std::vector<FrameRecord> frames;
+  const char* names[] = {"f0.png", "f1.png", "f2.png", "f3.jpg", "f4.png"};
+  for (int i = 0; i < 5; ++i) {
+    FrameRecord r;
+    r.frame_id = 10 + i;
+    r.t_s = 0.5 * i;
+    r.image = names[i];
+    frames.push_back(r);
+  }
+  WriteFrames(dir.File("frames.csv"), frames);
+}
+
+TEST(RuntimeFrameSource, MissingAndCorruptImagesAreBadFramesAndTheRunGoesOn) {
+  ScratchDir dir("flight_bad");
+  MakeBadFlight(dir, 640, 360);
+  FlightFolderSource source(dir.path().string());
+  ASSERT_NE(source.camera(), nullptr);
+  EXPECT_EQ(source.expected_frames(), 5);
+  Frame f;
+  const FrameRead expected[] = {FrameRead::kFrame, FrameRead::kBadFrame, FrameRead::kBadFrame, FrameRead::kBadFrame,
+                                FrameRead::kFrame};
+  const char* needles[] = {"", "missing", "corrupt", "truncated", ""};
+  for (int i = 0; i < 5; ++i) {
+    const FrameRead r = source.Next(&f);
+    EXPECT_EQ(r, expected[i]) << "frame " << i << ": " << f.message;
+    EXPECT_EQ(f.frame_id, 10 + i);
+    if (r == FrameRead::kFrame) {
+      EXPECT_EQ(f.gray.cols, 640);
+      EXPECT_EQ(f.gray.type(), CV_8UC1);
+    } else {
+      EXPECT_NE(f.message.find(needles[i]), std::string::npos) << f.message;
+    }
+  }
+  EXPECT_EQ(source.Next(&f), FrameRead::kEnd);
+
+  // Through the whole pipeline: a row for every frame, bad_frame for 1..3.
+  const Scene scene = MakeScene(TestSeed(), 60, 3);
+  const std::string tile_path = WriteSceneTile(dir, scene);
+  auto tile = TileReader::Open(tile_path);
+  for (int threads : {1, 2}) {
+    FlightFolderSource src(dir.path().string());
+    RuntimeProfile profile = TestProfile();
+    profile.threads = threads;
+    Localizer localizer(*tile, *src.camera(), profile);
+    FrontEnd front(*src.camera(), profile, QueryFeatureTypeForTile(*tile));
+    const std::string out = dir.File("poses.csv");
+    PosesSink sink(out);
+    TimingCounters counters;
+    PipelineOptions po;
+    po.threads = threads;
+    const PipelineStats stats = RunPipeline(src, front, localizer, sink, profile, po, &counters);
+    sink.Close();
+    EXPECT_EQ(stats.frames, 5);
+    const std::vector<PoseRecord> rows = ReadPoses(out);
+    ASSERT_EQ(rows.size(), 5u);
+    for (int i = 0; i < 5; ++i) {
+      EXPECT_EQ(rows[i].frame_id, 10 + i);
+      EXPECT_EQ(rows[i].status == PoseStatus::kBadFrame, i >= 1 && i <= 3) << i << " " << ToString(rows[i].status);
+    }
+  }
+}
+
+TEST(RuntimeFrameSource, CameraYamlOfAnotherSizeGivesBadFrameRowsWithAClearMessage) {
+  ScratchDir dir("flight_size");
+  MakeBadFlight(dir, 320, 240);  // camera.yaml says 640 x 360
+  FlightFolderSource source(dir.path().string());
+  RuntimeProfile profile = TestProfile();
+  FrontEnd front(*source.camera(), profile, FeatureType::kOrb);
+  Frame f;
+  PreparedFrame prepared(profile.max_keypoints);
+  ASSERT_EQ(source.Next(&f), FrameRead::kFrame);
+  front.Prepare(FrameRead::kFrame, f, &prepared);
+  EXPECT_TRUE(prepared.bad);
+  EXPECT_NE(prepared.message.find("320x240"), std::string::npos) << prepared.message;
+  EXPECT_NE(prepared.message.find("640x360"), std::string::npos) << prepared.message;
+}
+
+TEST(RuntimeFrameSource, AbsentDevicesAndFilesAreRefusedClearly) {
+  try {
+    V4l2Source v("/dev/video-mavloc-absent", 640, 360);
+    ADD_FAILURE() << "opened an absent camera";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("no such V4L2 device"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(VideoFileSource("/nonexistent/video.avi"), InputError);
+  EXPECT_THROW(FlightFolderSource("/nonexistent/flight"), InputError);
+}
+
+TEST(RuntimeTile, AnotherSchemaVersionIsRefused) {
+  ScratchDir dir("schema");
+  const Scene scene = MakeScene(TestSeed(), 20, 2);
+  const std::string path = WriteSceneTile(dir, scene);
+  // Rewrite the header's schema version (and its checksum, so that only the
+  // version is wrong).
+  std::string bytes = testing::ReadText(path);
+  TileHeader header;
+  std::memcpy(&header, bytes.data(), sizeof header);
+  header.schema_version = kTileSchemaVersion + 1;
+  header.header_checksum = TileHeaderChecksum(header);
+  std::memcpy(bytes.data(), &header, sizeof header);
+  const std::string foreign = dir.File("foreign.mavdb");
+  WriteText(foreign, bytes);
+  try {
+    TileReader::Open(foreign);
+    ADD_FAILURE() << "opened a tile of another schema version";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("schema"), std::string::npos) << e.what();
+  }
+  // The program refuses to start (exit 2), names the problem, writes nothing.
+  const std::string bin = std::string(MAVLOC_BIN_DIR) + "/mavloc-localize";
+  if (!std::filesystem::exists(bin)) GTEST_SKIP() << bin << " not built";
+  MakeBadFlight(dir, 640, 360);
+  const std::string out = dir.File("poses.csv"), log = dir.File("log.txt");
+  const std::string cmd = bin + " --db " + foreign + " --flight " + dir.path().string() + " --out " + out + " > " +
+                          log + " 2>&1";
+  const int rc = std::system(cmd.c_str());
+  EXPECT_TRUE(WIFEXITED(rc));
+  EXPECT_EQ(WEXITSTATUS(rc), 2);
+  EXPECT_NE(testing::ReadText(log).find("schema"), std::string::npos) << testing::ReadText(log);
+  EXPECT_FALSE(std::filesystem::exists(out));
+}
+
+// ---- poses sink ------------------------------------------------------------------------
+
+TEST(RuntimePosesSink, AtomicFinalisationAndNoHalfFiles) {
+  ScratchDir dir("sink");
+  const std::string out = dir.File("poses.csv");
+  {
+    PosesSink sink(out);
+    PoseRecord r;
+    r.frame_id = 1;
+    EXPECT_TRUE(sink.Write(r));
+    EXPECT_FALSE(std::filesystem::exists(out));  // only the temp file exists before Close
+  }
+  EXPECT_FALSE(std::filesystem::exists(out));  // destroyed without Close: nothing that looks complete
+  for (const auto& e : std::filesystem::directory_iterator(dir.path())) ADD_FAILURE() << "left " << e.path();
+  PosesSink sink(out);
+  for (int i = 0; i < 3; ++i) {
+    PoseRecord r;
+    r.frame_id = i;
+    r.status = PoseStatus::kNoCandidates;
+    sink.Write(r);
+  }
+  sink.Close();
+  EXPECT_EQ(ReadPoses(out).size(), 3u);
+  EXPECT_THROW(PosesSink(dir.File("no/such/dir/poses.csv")), InputError);
+}
+
+// ---- the localizer on the synthetic scene ------------------------------------------------
+
+struct RunResult {
+  std::vector<std::string> rows;  // FormatPoseRow with ms = 0
+  int ok = 0;
+  double max_error_m = 0;
+};
+
+TEST(RuntimeLocalizer, ZeroAllocationsFromMatchingToOutputInSteadyState) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  ScratchDir dir("zero_alloc");
+  const Scene scene = MakeScene(seed);
+  auto tile = TileReader::Open(WriteSceneTile(dir, scene));
+  const RuntimeProfile profile = TestProfile();
+  Localizer localizer(*tile, DroneCameraInfo(), profile);
+  const Geodesy& geo = localizer.geodesy();
+  uint64_t rng = seed * 7 + 1;
+  constexpr int kFrames = 24;
+  std::vector<std::unique_ptr<PreparedFrame>> frames;
+  std::vector<Pose> truth;
+  for (int i = 0; i < kFrames; ++i) {
+    truth.push_back(DronePose(rng, -40.0 + 3.5 * i));
+    frames.push_back(std::make_unique<PreparedFrame>(profile.max_keypoints));
+    MakeFrame(scene, truth.back(), i, rng, geo, frames.back().get());
+  }
+  PosesSink sink(dir.File("poses.csv"));
+  PoseRecord record;
+  Localizer::PrepareRecord(&record);
+  StageTimes times;
+  // Warm-up pass (first touches of lazily allocated library state), then
+  // three counted passes over the same frames.
+  int ok_warm = 0;
+  for (int i = 0; i < kFrames; ++i) {
+    localizer.Solve(*frames[i], &record, &times);
+    sink.Write(record);
+    if (record.status == PoseStatus::kOk) {
+      ++ok_warm;
+      EXPECT_LT((record.world_from_cam.position - (truth[i].position + kOrigin)).norm(), 0.5) << "frame " << i;
+    }
+  }
+  EXPECT_GE(ok_warm, kFrames * 9 / 10) << "the steady state must exercise pose, covariance and output";
+  // The counter itself works (else zero would prove nothing).
+  g_allocations = 0;
+  g_count_allocations = true;
+  { std::vector<int> probe(100); probe[0] = 1; }
+  g_count_allocations = false;
+  ASSERT_EQ(g_allocations.load(), 1);
+  g_allocations = 0;
+  g_count_allocations = true;
+  int ok = 0;
+  for (int pass = 0; pass < 3; ++pass)
+    for (int i = 0; i < kFrames; ++i) {
+      localizer.Solve(*frames[i], &record, &times);
+      sink.Write(record);
+      ok += record.status == PoseStatus::kOk;
+    }
+  g_count_allocations = false;
+  EXPECT_EQ(g_allocations.load(), 0) << "heap allocations in " << 3 * kFrames << " steady-state frames";
+  EXPECT_GE(ok, 3 * kFrames * 9 / 10);
+  sink.Close();
+}
+
+TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  ScratchDir dir("determinism");
+  const Scene scene = MakeScene(seed);
+  auto tile = TileReader::Open(WriteSceneTile(dir, scene));
+  auto run = [&](uint64_t profile_seed) {
+    RuntimeProfile profile = TestProfile();
+    profile.seed = profile_seed;
+    Localizer localizer(*tile, DroneCameraInfo(), profile);
+    uint64_t rng = seed + 3;
+    PreparedFrame f(profile.max_keypoints);
+    PoseRecord record;
+    StageTimes times;
+    RunResult r;
+    for (int i = 0; i < 16; ++i) {
+      const Pose truth = DronePose(rng, -30.0 + 4 * i);
+      MakeFrame(scene, truth, i, rng, localizer.geodesy(), &f);
+      localizer.Solve(f, &record, &times);
+      record.ms = 0;
+      r.rows.push_back(FormatPoseRow(record));
+      if (record.status == PoseStatus::kOk) {
+        ++r.ok;
+        r.max_error_m = std::max(r.max_error_m, (record.world_from_cam.position - truth.position - kOrigin).norm());
+      }
+    }
+    return r;
+  };
+  const RunResult a = run(5), b = run(5);
+  EXPECT_EQ(a.rows, b.rows);
+  EXPECT_GE(a.ok, 14);
+  EXPECT_LT(a.max_error_m, 0.5);
+
+  // Statuses that say why there is no pose.
+  RuntimeProfile profile = TestProfile();
+  Localizer localizer(*tile, DroneCameraInfo(), profile);
+  PreparedFrame f(profile.max_keypoints);
+  PoseRecord record;
+  StageTimes times;
+  uint64_t rng = seed;
+  MakeFrame(scene, DronePose(rng, 0), 1, rng, localizer.geodesy(), &f);
+  f.bad = true;
+  localizer.Solve(f, &record, &times);
+  EXPECT_EQ(record.status, PoseStatus::kBadFrame);
+  f.bad = false;
+  f.deadline = Deadline::After(SteadyClock::now() - std::chrono::seconds(1), 1.0);
+  localizer.Solve(f, &record, &times);
+  EXPECT_EQ(record.status, PoseStatus::kOverBudget);
+  f.deadline = Deadline::Unlimited();
+  // A GPS fix 1 km away and no global index in this tile: no candidates.
+  const Vec3 far = localizer.geodesy().Wgs84FromWorld(kOrigin + Vec3(1000, 1000, 0));
+  f.gps_lat_deg = far.x();
+  f.gps_lon_deg = far.y();
+  localizer.Solve(f, &record, &times);
+  EXPECT_EQ(record.status, PoseStatus::kNoCandidates);
+  EXPECT_FALSE(record.has_pose);
+  // Only outliers: no match.
+  MakeFrame(scene, DronePose(rng, 0), 2, rng, localizer.geodesy(), &f);
+  PreparedFrame noise(profile.max_keypoints);
+  noise.frame_id = 3;
+  noise.gps_lat_deg = f.gps_lat_deg;
+  noise.gps_lon_deg = f.gps_lon_deg;
+  noise.captured = SteadyClock::now();
+  noise.features.Clear(FeatureType::kOrb);
+  for (int i = 0; i < 300; ++i) {
+    Keypoint kp;
+    kp.x = static_cast<float>(RandomUniform(rng, 0, 639));
+    kp.y = static_cast<float>(RandomUniform(rng, 0, 359));
+    uint8_t d[64] = {};
+    for (int b = 0; b < 32; b += 8) {
+      const uint64_t v = RandomU64(rng);
+      std::memcpy(d + b, &v, 8);
+    }
+    noise.features.Push(kp, d, 32);
+  }
+  localizer.ResetPrior();
+  localizer.Solve(noise, &record, &times);
+  EXPECT_TRUE(record.status == PoseStatus::kNoMatch || record.status == PoseStatus::kTooFewInliers)
+      << ToString(record.status);
+}
+
+}  // namespace
+}  // namespace mavloc

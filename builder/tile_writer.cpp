@@ -262,7 +262,7 @@ void WriteTile(const std::string& path, const TileContent& c, const TileWriteOpt
   fb::FinishTileBuffer(fbb, root);
   const uint8_t* payload = fbb.GetBufferPointer();
   const uint64_t payload_size = fbb.GetSize();
-  if (payload_size > kTileMaxPayloadBytes) throw InputError(path, "tile payload exceeds 2 GiB: split the tile");
+  if (payload_size >= kTileMaxPayloadBytes) throw InputError(path, "tile payload exceeds 2 GiB: split the tile");
 
   TileHeader h{};
   std::memcpy(h.magic, kTileMagic, sizeof kTileMagic);

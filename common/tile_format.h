@@ -32,7 +32,7 @@ inline constexpr uint32_t kTileSchemaVersion = static_cast<uint32_t>(fb::SchemaV
 inline constexpr uint64_t kTilePayloadOffset = 4096;
 // Alignment of the descriptor and centroid blocks in the payload.
 inline constexpr size_t kTileBlockAlignment = 64;
-// FlatBuffers uses 32-bit offsets: a payload must stay below 2 GiB.
+// FlatBuffers uses 32-bit offsets: a payload must stay below this (2 GiB - 1).
 inline constexpr uint64_t kTileMaxPayloadBytes = (uint64_t{1} << 31) - 1;
 
 // Checksum algorithms known to this reader (TileHeader::checksum_algorithm).

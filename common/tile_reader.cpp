@@ -142,7 +142,7 @@ void TileReader::Verify(const TileOpenOptions& options, int fd) {
   if (h.payload_offset != kTilePayloadOffset)
     throw InputError(path_, "payload offset " + std::to_string(h.payload_offset) + ", expected " +
                                 std::to_string(kTilePayloadOffset));
-  if (h.payload_size > kTileMaxPayloadBytes)
+  if (h.payload_size >= kTileMaxPayloadBytes)
     throw InputError(path_, "payload size " + std::to_string(h.payload_size) + " exceeds the 2 GiB FlatBuffers limit");
   const uint64_t expected_bytes = h.payload_offset + h.payload_size;
   if (file_bytes_ < expected_bytes)

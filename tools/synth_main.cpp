@@ -1,0 +1,82 @@
+// mavloc-synth --preset NAME --seed N --out DIR [--zoom Z] [--stitched] [--threads T] [--quiet]
+// Writes one synthetic dataset (DATASET.md) with ground truth; see
+// docs/synthetic_world.md.
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+#include "common/error.h"
+#include "tools/synth/generator.h"
+
+namespace {
+
+void Usage() {
+  std::fprintf(stderr,
+               "usage: mavloc-synth --preset tiny|small|zurich --seed N --out DIR [--zoom Z] [--stitched]\n"
+               "                    [--threads T] [--quiet]\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string preset_name, out;
+  long long seed = -1;
+  int zoom = -1, threads = -1;
+  bool stitched = false, quiet = false;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "mavloc-synth: %s needs a value\n", a.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    try {
+      if (a == "--preset") preset_name = value();
+      else if (a == "--seed") seed = std::stoll(value());
+      else if (a == "--out") out = value();
+      else if (a == "--zoom") zoom = std::stoi(value());
+      else if (a == "--threads") threads = std::stoi(value());
+      else if (a == "--stitched") stitched = true;
+      else if (a == "--quiet") quiet = true;
+      else if (a == "--help" || a == "-h") {
+        Usage();
+        return 0;
+      } else {
+        std::fprintf(stderr, "mavloc-synth: unknown argument '%s'\n", a.c_str());
+        Usage();
+        return 2;
+      }
+    } catch (const std::exception&) {
+      std::fprintf(stderr, "mavloc-synth: bad value for %s\n", a.c_str());
+      return 2;
+    }
+  }
+  if (preset_name.empty() || out.empty() || seed < 0) {
+    Usage();
+    return 2;
+  }
+  try {
+    mavloc::synth::Preset preset = mavloc::synth::PresetByName(preset_name);
+    if (zoom >= 0) preset.zoom = zoom;
+    if (threads > 0) preset.threads = threads;
+    preset.stitched = stitched;
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto r = mavloc::synth::GenerateDataset(preset, static_cast<uint64_t>(seed), out, !quiet);
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::fprintf(stderr,
+                 "[mavloc-synth] done: %d buildings (%zu model triangles, %zu rendered), %d panoramas along %.0f m, "
+                 "%d frames over %.0f m, %.1f s\n",
+                 r.buildings, r.cadastral_triangles, r.world_triangles, r.panoramas, r.route_length_m, r.frames,
+                 r.flight_length_m, s);
+  } catch (const mavloc::InputError& e) {
+    std::fprintf(stderr, "mavloc-synth: %s\n", e.what());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "mavloc-synth: error: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

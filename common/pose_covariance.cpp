@@ -40,6 +40,8 @@ bool MonteCarloCovarianceOptions::Check(std::string* why) const {
   if (min_valid_subsets < 2) return fail("min_valid_subsets must be >= 2");
   if (!(max_position_deviation_m > 0)) return fail("max_position_deviation_m must be > 0");
   if (deadline_check_every < 1) return fail("deadline_check_every must be >= 1");
+  if (refine_iterations < 1) return fail("refine_iterations must be >= 1");
+  if (!(focal_px > 0)) return fail("focal_px must be > 0");
   return true;
 }
 
@@ -73,9 +75,18 @@ EnuYawCovariance MonteCarloEnuYawCovariance(const Vec2* x, const Vec3* X, const 
       } while (dup);
       subset[a] = idx;
     }
-    CamFromWorld cfw;
-    if (!SolveEPnP(x, X, subset, k, &cfw)) continue;
-    const Pose p = cfw.ToPose();
+    Pose p = reference;
+    if (o.subset_solver == SubsetSolver::kEPnP) {
+      CamFromWorld cfw;
+      if (!SolveEPnP(x, X, subset, k, &cfw)) continue;
+      p = cfw.ToPose();
+    } else {
+      PoseRefineOptions ro;
+      ro.max_iterations = o.refine_iterations;
+      ro.focal_px = o.focal_px;
+      ro.compute_covariance = false;
+      if (!RefinePose(x, X, subset, k, ro, &p).success) continue;
+    }
     const Vec3 dpos = p.position - reference.position;
     if (!dpos.allFinite() || dpos.norm() > o.max_position_deviation_m) continue;
     const double dyaw = WrapDeg180(BodyYawDeg(p.world_from_cam, body_from_cam) - yaw_ref);
@@ -87,7 +98,13 @@ EnuYawCovariance MonteCarloEnuYawCovariance(const Vec2* x, const Vec3* X, const 
   const int m = out.num_valid_subsets;
   if (m >= 2) {
     out.covariance = (sum_outer - sum * sum.transpose() / m) / (m - 1);
-    if (o.scale_to_full_set) out.covariance *= static_cast<double>(k) / (num_inliers - k);
+    if (o.scale_to_full_set) {
+      // spread = var_k - var_n with var_k = f_k var_1 / k, var_n = var_1 / n
+      // and f_k = 2k / (2k - 7) (see header) => var_n = spread k / (n f_k - k).
+      const double f_k = 2.0 * k / (2.0 * k - 7.0);
+      const double denom = num_inliers * f_k - k;
+      out.covariance *= denom > 0 ? k / denom : 1.0;
+    }
   }
   out.valid = m >= o.min_valid_subsets && out.covariance.allFinite();
   return out;

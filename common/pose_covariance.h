@@ -11,11 +11,16 @@
 //  - Monte Carlo (as the seed thesis did): EPnP on many random subsets of the
 //    inliers, sample covariance of the camera positions and yaws. The spread
 //    of k-point solutions is that of a k-point fix, larger than that of the
-//    n-inlier fix; with scale_to_full_set the covariance is multiplied by
-//    k / (n - k), the subsampling variance estimator of D. Politis,
-//    J. Romano, "Large sample confidence regions based on subsamples under
-//    minimal assumptions", Ann. Statist. 22(4), 1994, whose spread of subset
-//    estimates around the full one is var_k - var_n = var_1 (1/k - 1/n).
+//    n-inlier fix. With scale_to_full_set it is rescaled to the n-point fix
+//    in the spirit of subsampling (D. Politis, J. Romano, "Large sample
+//    confidence regions based on subsamples under minimal assumptions",
+//    Ann. Statist. 22(4), 1994): the spread of subset solutions around the
+//    full one is var_k - var_n, with var_n = var_1 / n and, for so few
+//    points, var_k = f_k var_1 / k, f_k = 2k / (2k - 7) the mean of an
+//    inverse Wishart matrix (E[W^-1] = (E W)^-1 m / (m - p - 1) for m = 2k
+//    residual rows and p = 6 pose parameters; a heuristic, rows are not
+//    Gaussian). Hence var_n = spread * k / (n f_k - k). Measured coverage:
+//    docs/pose_solvers.md.
 // Both are allocation-free and deterministic; the Monte Carlo one reads the
 // clock every few subsets and stops at the deadline with what it has.
 #pragma once
@@ -39,11 +44,20 @@ double BodyYawDeg(const Mat3& world_from_cam, const Mat3& body_from_cam = BodyFr
 Eigen::Matrix4d EnuYawCovarianceFromPoseCovariance(const Pose& world_from_cam, const Mat6& covariance,
                                                    const Mat3& body_from_cam = BodyFromCamDefault());
 
+// How each subset is solved: kEPnP as the seed did (EPnP from scratch), or
+// kRefineFromReference: Levenberg-Marquardt on the subset started at the
+// reference fix, i.e. the subset's least-squares pose (cheaper, and the
+// quantity whose spread the k / (n - k) scaling is derived for).
+enum class SubsetSolver { kEPnP, kRefineFromReference };
+
 struct MonteCarloCovarianceOptions {
+  SubsetSolver subset_solver = SubsetSolver::kRefineFromReference;
+  int refine_iterations = 3;    // LM iterations of kRefineFromReference
+  double focal_px = 558.0;      // pixel scale of the LM (only conditions it)
   int num_subsets = 1000;
   int subset_size = 8;          // 4 (minimal for EPnP) .. kMaxSubsetSize
   int min_valid_subsets = 20;   // fewer valid solutions: not trusted
-  bool scale_to_full_set = true;   // multiply by k / (n - k), see header
+  bool scale_to_full_set = true;   // rescale to the n-inlier fix, see header
   double max_position_deviation_m = 100;  // a subset solution further off is invalid
   int deadline_check_every = 16;
   static constexpr int kMaxSubsetSize = 32;

@@ -12,7 +12,9 @@
 //  - Optional progressive sampling, a simplified PROSAC (O. Chum, J. Matas,
 //    CVPR 2005): with data sorted by decreasing match quality, samples are
 //    drawn from the best n(t) points, n(t) growing linearly to all of them
-//    over progressive_growth_iterations.
+//    over progressive_growth_iterations; it may also stop early once a
+//    well-supported prefix makes a better model unlikely (PROSAC's
+//    maximality criterion, simplified; see ProgressiveRequiredIterations).
 //
 // Estimator concept (no virtual calls, no std::function):
 //   using Model = ...;
@@ -148,6 +150,32 @@ int CollectInliers(const Estimator& est, const typename Estimator::Model& m, dou
   return count;
 }
 
+// PROSAC's maximality stop (Chum, Matas 2005, sec. 2.2), simplified: with
+// the data sorted by quality, the best model may be trusted once the
+// iteration count for the inlier ratio I_m / m of some prefix m is reached,
+// m chosen to minimise it. Guards against a lucky small prefix: m >= 20
+// (or all data) and I_m >= sample size + 3.
+template <class Estimator>
+int ProgressiveRequiredIterations(const Estimator& est, const typename Estimator::Model& m, double t2,
+                                  int sample_size, const RansacOptions& opt) {
+  const int n = est.NumData();
+  const int min_prefix = std::min(n, 20);
+  int best = opt.max_iterations;
+  int inliers = 0;
+  for (int i = 0; i < n; ++i) {
+    inliers += est.SquaredError(m, i) < t2 ? 1 : 0;
+    const int prefix = i + 1;
+    if (prefix < min_prefix || inliers < sample_size + 3) continue;
+    int k = RansacRequiredIterations(inliers, prefix, sample_size, opt.confidence, opt.max_iterations);
+    // Sampling reaches a prefix of this size only after the growth phase.
+    const long reach = static_cast<long>(prefix - sample_size) * opt.progressive_growth_iterations /
+                       std::max(1, n - sample_size);
+    k = static_cast<int>(std::min<long>(opt.max_iterations, std::max<long>(k, reach)));
+    best = std::min(best, k);
+  }
+  return best;
+}
+
 }  // namespace ransac_detail
 
 // Runs LO-RANSAC. inlier_index_buffer and inlier_mask must hold
@@ -226,6 +254,8 @@ RansacReport<typename Estimator::Model> Ransac(Estimator& est, const RansacOptio
         }
       }
       required = RansacRequiredIterations(rep.num_inliers, n, s, opt.confidence, opt.max_iterations);
+      if (opt.progressive_sampling)
+        required = std::min(required, ransac_detail::ProgressiveRequiredIterations(est, rep.model, t2, s, opt));
     }
   }
   rep.iterations = it;

@@ -374,7 +374,8 @@ TEST(PoseCovariance, YawJacobianMatchesNumeric) {
 // the reported 95% ellipsoid. Measured numbers are printed for the docs.
 TEST(PoseCovariance, AnalyticAndMonteCarloAreConsistent) {
   const int trials = 300;
-  int analytic_in = 0, mc_in = 0, mc_raw_in = 0, mc_valid = 0, analytic_valid = 0, yaw_in = 0;
+  int analytic_in = 0, mc_in = 0, mc_valid = 0, analytic_valid = 0, yaw_in = 0, mc_yaw_in = 0;
+  int mc_seed_in = 0, mc_seed_valid = 0;
   for (int t = 0; t < trials; ++t) {
     uint64_t seed = BaseSeed() * 29 + t, rng = seed;
     SCOPED_TRACE(SeedTrace(seed));
@@ -401,30 +402,43 @@ TEST(PoseCovariance, AnalyticAndMonteCarloAreConsistent) {
     std::vector<int> all(n);
     for (int i = 0; i < n; ++i) all[i] = i;
     MonteCarloCovarianceOptions mo;
-    mo.num_subsets = 300;
+    mo.num_subsets = 200;
+    mo.focal_px = kFocalPx;
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
     const EnuYawCovariance mc = MonteCarloEnuYawCovariance(s.x.data(), s.X.data(), all.data(), n, pose, mo,
                                                            deadline, rng);
     if (mc.valid) {
       ++mc_valid;
       mc_in += InsidePositionEllipsoid95(err, mc.covariance);
-      const double k = mo.subset_size;
-      mc_raw_in += InsidePositionEllipsoid95(err, mc.covariance * ((n - k) / k));
+      const double yaw_err = WrapDeg180(BodyYawDeg(pose.world_from_cam) - BodyYawDeg(s.truth.world_from_cam));
+      mc_yaw_in += yaw_err * yaw_err <= 3.841 * mc.covariance(3, 3);
+    }
+    // The seed's variant: EPnP on 8-point subsets, unscaled.
+    mo.subset_solver = SubsetSolver::kEPnP;
+    mo.scale_to_full_set = false;
+    const EnuYawCovariance seed_mc = MonteCarloEnuYawCovariance(s.x.data(), s.X.data(), all.data(), n, pose, mo,
+                                                                deadline, rng);
+    if (seed_mc.valid) {
+      ++mc_seed_valid;
+      mc_seed_in += InsidePositionEllipsoid95(err, seed_mc.covariance);
     }
   }
   const double a = double(analytic_in) / analytic_valid, m = double(mc_in) / mc_valid,
-               raw = double(mc_raw_in) / mc_valid, y = double(yaw_in) / analytic_valid;
+               seed_style = double(mc_seed_in) / mc_seed_valid, y = double(yaw_in) / analytic_valid,
+               my = double(mc_yaw_in) / mc_valid;
   std::printf("95%% ellipsoid coverage over %d scenes (1 px noise): analytic %.3f (yaw %.3f), "
-              "Monte Carlo 8-subsets scaled %.3f, unscaled (seed style) %.3f\n",
-              trials, a, y, m, raw);
+              "Monte Carlo LM 8-subsets scaled %.3f (yaw %.3f), seed style EPnP 8-subsets unscaled %.3f\n",
+              trials, a, y, m, my, seed_style);
   EXPECT_EQ(analytic_valid, trials);
-  EXPECT_GT(mc_valid, trials * 9 / 10);
+  EXPECT_EQ(mc_valid, trials);
+  EXPECT_GT(mc_seed_valid, trials * 9 / 10);
   EXPECT_GE(a, 0.85);
   EXPECT_LE(a, 0.99);
   EXPECT_GE(y, 0.85);
   EXPECT_LE(y, 0.99);
-  EXPECT_GE(m, 0.80);  // the scaled subsampling estimate: approximately consistent
-  EXPECT_GE(raw, m);   // unscaled: conservative by construction
+  EXPECT_GE(m, 0.85);
+  EXPECT_LE(m, 0.995);
+  EXPECT_GE(seed_style, m);  // unscaled: conservative by construction
 }
 
 TEST(PoseCovariance, MonteCarloNeedsEnoughSubsetsAndHonoursDeadline) {

@@ -335,7 +335,7 @@ TEST(AbsolutePose, CovarianceOfTheRobustFixIsConsistent) {
   std::vector<uint8_t> mask(200);
   const int trials = 150;
   int inside = 0, inside_mc = 0, valid = 0, valid_mc = 0;
-  double sum_ms = 0;
+  double sum_ms = 0, sum_mc_ms = 0;
   for (int t = 0; t < trials; ++t) {
     uint64_t seed = BaseSeed() * 37 + t, rng = seed;
     SCOPED_TRACE(SeedTrace(seed));
@@ -354,7 +354,10 @@ TEST(AbsolutePose, CovarianceOfTheRobustFixIsConsistent) {
     }
     MonteCarloCovarianceOptions mo;
     mo.num_subsets = 200;
+    mo.focal_px = kFocalPx;
+    const auto t1 = std::chrono::steady_clock::now();
     const EnuYawCovariance mc = est.MonteCarloCovariance(mo, FarDeadline(), rng);
+    sum_mc_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
     if (mc.valid) {
       ++valid_mc;
       inside_mc += InsidePositionEllipsoid95(err, mc.covariance);
@@ -362,8 +365,8 @@ TEST(AbsolutePose, CovarianceOfTheRobustFixIsConsistent) {
   }
   const double share = double(inside) / valid;
   std::printf("robust fix, 50%% outliers, 1 px noise, 3 px threshold: analytic 95%% coverage %.3f (%d fixes), "
-              "Monte Carlo %.3f (%d); informal mean Estimate() %.2f ms\n",
-              share, valid, double(inside_mc) / valid_mc, valid_mc, sum_ms / trials);
+              "Monte Carlo %.3f (%d); informal means: Estimate() %.2f ms, 200-subset Monte Carlo %.2f ms\n",
+              share, valid, double(inside_mc) / valid_mc, valid_mc, sum_ms / trials, sum_mc_ms / trials);
   EXPECT_EQ(valid, trials);
   EXPECT_GE(share, 0.85);
   EXPECT_LE(share, 0.99);

@@ -90,9 +90,15 @@ Grid BuildGrid(const TileContent& c, const std::string& path) {
   return g;
 }
 
+// A vector whose data starts on a 64-byte boundary of the finished buffer.
+// Not ForceVectorAlignment: FlatBuffers 2.0.8 caps that at
+// FLATBUFFERS_MAX_ALIGNMENT = 32 and asserts in debug builds. PreAlign is
+// what it does underneath; it also raises the buffer's minimum alignment to
+// 64, so Finish pads the whole buffer to a multiple of 64 and offsets from
+// the end (where FlatBuffers aligns) are aligned from the start too.
 template <typename T>
 flatbuffers::Offset<flatbuffers::Vector<T>> AlignedBytes(flatbuffers::FlatBufferBuilder& fbb, const std::vector<T>& v) {
-  fbb.ForceVectorAlignment(v.size(), sizeof(T), kTileBlockAlignment);
+  fbb.PreAlign(v.size() * sizeof(T), kTileBlockAlignment);
   return fbb.CreateVector(v);
 }
 

@@ -27,43 +27,85 @@ struct ScanArgs {
   const uint8_t* query;
   int query_begin, query_end, query_stride;
   const uint8_t* db;
-  int db_count, db_stride, words;
+  int db_begin, db_end, db_stride, words;
+  int prefilter_bits;  // 0: off
   int32_t* top;  // (distance, index) pairs, 4 per query
-  int32_t* db_best_dist;
-  int32_t* db_best_query;
 };
 
-// Scans queries [query_begin, query_end) against every database row; keeps
-// the four nearest per query and the nearest query per database row.
+// Scans queries [query_begin, query_end) against database rows [db_begin,
+// db_end) and updates the four nearest per query (kept in `top` between
+// blocks: the caller walks the database in blocks that stay in L1 cache). The inner loop is popcount bound; the
+// mutual check is a separate reverse scan, done only for the few queries that
+// pass the ratio test.
+// Inserts (d, j) into one query's ascending four (distance, index) pairs.
+inline void InsertTop(int32_t* top, int32_t d, int32_t j) {
+  int p = 3;
+  while (p > 0 && top[2 * (p - 1)] > d) {
+    top[2 * p] = top[2 * (p - 1)];
+    top[2 * p + 1] = top[2 * (p - 1) + 1];
+    --p;
+  }
+  top[2 * p] = d;
+  top[2 * p + 1] = j;
+}
+
 template <int kWords>
 __attribute__((always_inline)) inline void ScanKernel(const ScanArgs& s) {
-  for (int q = s.query_begin; q < s.query_end; ++q) {
-    const uint8_t* qd = s.query + static_cast<size_t>(q) * s.query_stride;
-    int32_t* top = s.top + static_cast<size_t>(q) * 8;
-    int32_t d0 = INT_MAX, d1 = INT_MAX, d2 = INT_MAX, d3 = INT_MAX;
-    int32_t i0 = -1, i1 = -1, i2 = -1, i3 = -1;
-    const uint8_t* row = s.db;
-    for (int j = 0; j < s.db_count; ++j, row += s.db_stride) {
-      const int32_t d = Hamming<kWords>(qd, row, s.words);
-      if (d < s.db_best_dist[j]) {
-        s.db_best_dist[j] = d;
-        s.db_best_query[j] = q;
-      }
-      if (d < d3) {
-        if (d < d1) {
-          d3 = d2; i3 = i2; d2 = d1; i2 = i1;
-          if (d < d0) { d1 = d0; i1 = i0; d0 = d; i0 = j; }
-          else { d1 = d; i1 = j; }
-        } else if (d < d2) {
-          d3 = d2; i3 = i2; d2 = d; i2 = j;
-        } else {
-          d3 = d; i3 = j;
+  // Prefilter on the first 64 bits: a random pair differs in ~32 of them, a
+  // true match in ~d/4; only a few % of the pairs get the full distance.
+  const int prefilter = s.prefilter_bits > 0 ? s.prefilter_bits : 64;
+  constexpr int kGroup = 4;  // queries sharing each database row load
+  int q = s.query_begin;
+  for (; q + kGroup <= s.query_end; q += kGroup) {
+    const uint8_t* qd[kGroup];
+    uint64_t w0[kGroup];
+    int32_t* top[kGroup];
+    int32_t worst[kGroup];
+    for (int u = 0; u < kGroup; ++u) {
+      qd[u] = s.query + static_cast<size_t>(q + u) * s.query_stride;
+      w0[u] = Load64(qd[u]);
+      top[u] = s.top + static_cast<size_t>(q + u) * 8;
+      worst[u] = top[u][6];
+    }
+    const uint8_t* row = s.db + static_cast<size_t>(s.db_begin) * s.db_stride;
+    for (int j = s.db_begin; j < s.db_end; ++j, row += s.db_stride) {
+      const uint64_t r0 = Load64(row);
+      for (int u = 0; u < kGroup; ++u) {
+        if (__builtin_popcountll(w0[u] ^ r0) > prefilter) continue;
+        const int32_t d = Hamming<kWords>(qd[u], row, s.words);
+        if (d < worst[u]) {
+          InsertTop(top[u], d, j);
+          worst[u] = top[u][6];
         }
       }
     }
-    top[0] = d0; top[1] = i0; top[2] = d1; top[3] = i1;
-    top[4] = d2; top[5] = i2; top[6] = d3; top[7] = i3;
   }
+  for (; q < s.query_end; ++q) {
+    const uint8_t* qd = s.query + static_cast<size_t>(q) * s.query_stride;
+    int32_t* top = s.top + static_cast<size_t>(q) * 8;
+    const uint64_t w0 = Load64(qd);
+    const uint8_t* row = s.db + static_cast<size_t>(s.db_begin) * s.db_stride;
+    for (int j = s.db_begin; j < s.db_end; ++j, row += s.db_stride) {
+      if (__builtin_popcountll(w0 ^ Load64(row)) > prefilter) continue;
+      const int32_t d = Hamming<kWords>(qd, row, s.words);
+      if (d < top[6]) InsertTop(top, d, j);
+    }
+  }
+}
+
+// True if no query other than q is nearer to `row` than d_best (ties go to
+// the lower query index, as a forward scan would resolve them).
+__attribute__((always_inline)) inline bool MutualKernel(const uint8_t* query, int query_count, int query_stride,
+                                                       const uint8_t* row, int words, int q, int d_best) {
+  for (int q2 = 0; q2 < query_count; ++q2) {
+    const int d2 = Hamming<0>(query + static_cast<size_t>(q2) * static_cast<size_t>(query_stride), row, words);
+    if (d2 < d_best || (d2 == d_best && q2 < q)) return false;
+  }
+  return true;
+}
+bool MutualGeneric(const uint8_t* query, int query_count, int query_stride, const uint8_t* row, int words, int q,
+                   int d_best) {
+  return MutualKernel(query, query_count, query_stride, row, words, q, d_best);
 }
 
 void ScanGeneric(const ScanArgs& s) {
@@ -81,8 +123,16 @@ __attribute__((target("popcnt"))) void ScanPopcnt(const ScanArgs& s) {
   else if (s.words == 8) ScanKernel<8>(s);
   else ScanKernel<0>(s);
 }
+__attribute__((target("popcnt"))) bool MutualPopcnt(const uint8_t* query, int query_count, int query_stride,
+                                                     const uint8_t* row, int words, int q, int d_best) {
+  return MutualKernel(query, query_count, query_stride, row, words, q, d_best);
+}
 bool CpuHasPopcnt() { return __builtin_cpu_supports("popcnt"); }
 #else
+bool MutualPopcnt(const uint8_t* query, int query_count, int query_stride, const uint8_t* row, int words, int q,
+                  int d_best) {
+  return MutualGeneric(query, query_count, query_stride, row, words, q, d_best);
+}
 void ScanPopcnt(const ScanArgs& s) { ScanGeneric(s); }
 bool CpuHasPopcnt() { return true; }  // e.g. AArch64: the builtin is one instruction (cnt)
 #endif
@@ -105,6 +155,7 @@ std::string MatcherOptions::Check() const {
   if (!(ratio > 0.0f && ratio <= 1.0f)) return "ratio must be in (0, 1]";
   if (!(same_place_px >= 0.0f)) return "same_place_px must be >= 0";
   if (max_distance_bits < 0) return "max_distance_bits must be >= 0";
+  if (prefilter_bits < 0 || prefilter_bits > 64) return "prefilter_bits must be in [0, 64]";
   if (max_query < 1) return "max_query must be >= 1";
   if (max_db_per_cutout < 1) return "max_db_per_cutout must be >= 1";
   return "";
@@ -115,8 +166,6 @@ Matcher::Matcher(const MatcherOptions& options) : options_(options) {
   if (!why.empty()) throw std::invalid_argument("MatcherOptions: " + why);
   hardware_popcount_ = CpuHasPopcnt();
   top_.resize(static_cast<size_t>(options.max_query) * kTop);
-  db_best_dist_.resize(static_cast<size_t>(options.max_db_per_cutout));
-  db_best_query_.resize(static_cast<size_t>(options.max_db_per_cutout));
 }
 
 int Matcher::Distance(const uint8_t* a, const uint8_t* b) const {
@@ -125,23 +174,25 @@ int Matcher::Distance(const uint8_t* a, const uint8_t* b) const {
 
 bool Matcher::ScanCutout(const uint8_t* query, int query_count, int query_stride,
                          const DescriptorSpan& cutout, SteadyClock::time_point deadline) {
-  std::fill_n(db_best_dist_.begin(), cutout.count, INT_MAX);
-  std::fill_n(db_best_query_.begin(), cutout.count, -1);
   ScanArgs s;
   s.query = query;
   s.query_stride = query_stride;
+  s.query_begin = 0;
+  s.query_end = query_count;
   s.db = cutout.data;
-  s.db_count = cutout.count;
   s.db_stride = cutout.stride_bytes;
   s.words = options_.descriptor_bytes / 8;
+  s.prefilter_bits = options_.prefilter_bits;
   s.top = reinterpret_cast<int32_t*>(top_.data());
-  s.db_best_dist = db_best_dist_.data();
-  s.db_best_query = db_best_query_.data();
-  constexpr int kBlock = 64;  // queries between clock checks
-  for (int q0 = 0; q0 < query_count; q0 += kBlock) {
+  for (int q = 0; q < query_count; ++q)
+    for (int k = 0; k < kTop; ++k) top_[static_cast<size_t>(q) * kTop + static_cast<size_t>(k)] = {INT_MAX, -1};
+  // Database blocks of ~16 KB stay in L1 while every query passes over them;
+  // streaming the whole cutout per query would be memory bound.
+  const int block = std::max(1, 16384 / cutout.stride_bytes);
+  for (int j0 = 0; j0 < cutout.count; j0 += block) {
     if (SteadyClock::now() > deadline) return false;
-    s.query_begin = q0;
-    s.query_end = std::min(query_count, q0 + kBlock);
+    s.db_begin = j0;
+    s.db_end = std::min(cutout.count, j0 + block);
     if (hardware_popcount_) ScanPopcnt(s);
     else ScanGeneric(s);
   }
@@ -179,7 +230,6 @@ MatchReport Matcher::Match(const uint8_t* query, int query_count, int query_stri
       const Candidate* top = &top_[static_cast<size_t>(q) * kTop];
       const int best = top[0].index;
       if (best < 0 || top[0].distance > options_.max_distance_bits) continue;
-      if (options_.mutual_check && db_best_query_[static_cast<size_t>(best)] != q) continue;
       // Second best at another place; if all kept candidates are at the best's
       // place, the fourth distance is a lower bound of the true one.
       int32_t second = INT_MAX;
@@ -198,6 +248,15 @@ MatchReport Matcher::Match(const uint8_t* query, int query_count, int query_stri
       }
       if (second != INT_MAX && !(static_cast<float>(top[0].distance) < options_.ratio * static_cast<float>(second)))
         continue;
+      if (options_.mutual_check) {
+        // Reverse scan, only for matches that passed the ratio test.
+        const uint8_t* row = cut.data + static_cast<size_t>(best) * static_cast<size_t>(cut.stride_bytes);
+        const int words = options_.descriptor_bytes / 8;
+        const bool mutual =
+            hardware_popcount_ ? MutualPopcnt(query, query_count, query_stride, row, words, q, top[0].distance)
+                               : MutualGeneric(query, query_count, query_stride, row, words, q, top[0].distance);
+        if (!mutual) continue;
+      }
       if (report.matches >= out_capacity) {
         report.status = MatchStatus::kCapacity;
         return report;

@@ -2,7 +2,7 @@
 // several database cutouts, read in place (the tile stores them contiguous,
 // 64-byte aligned, with a stride that is a multiple of 8 bytes, usually 64).
 //
-// Brute-force Hamming distance with 64-bit popcounts (the hardware popcount
+// Brute-force Hamming distance (with a 64-bit prefilter, see prefilter_bits) with 64-bit popcounts (the hardware popcount
 // instruction is used where the CPU has one, picked once at construction: no
 // -march=native needed), a ratio test against the best candidate at a
 // *different place* of the cutout (view simulation stores the same physical
@@ -10,9 +10,10 @@
 // points that were simulated well), and an optional mutual best check.
 //
 // Allocation-free after construction: all buffers are sized from the
-// options' maxima. Deadline-aware: stops between cutouts and every 64 query
-// descriptors when the clock passes the deadline and returns the matches of
-// the cutouts it finished.
+// options' maxima. Deadline-aware: checks the clock after every block of
+// ~16 KB of database descriptors (all queries against it, ~0.3 ms), stops
+// when the deadline has passed and returns the matches of the cutouts it
+// finished.
 #pragma once
 
 #include <chrono>
@@ -40,6 +41,12 @@ struct MatcherOptions {
   float same_place_px = 3.0f;      // candidates within this of the best are the same point
   bool mutual_check = true;        // the database feature's best query must be this query
   int max_distance_bits = 64;      // absolute acceptance threshold
+  // Speed/recall trade: a database row gets the full distance only if its
+  // first 64 bits differ from the query's in at most this many (0: exact
+  // brute force). Rows skipped this way are also missing from the ratio
+  // test's second best, which makes that test slightly more lenient; the
+  // verification after it absorbs that (measured in docs/matcher.md).
+  int prefilter_bits = 24;
   int max_query = 4096;            // capacities, fixed at construction
   int max_db_per_cutout = 32768;
   std::string Check() const;       // empty if valid, else the reason
@@ -97,8 +104,6 @@ class Matcher {
   MatcherOptions options_;
   bool hardware_popcount_ = false;
   std::vector<Candidate> top_;          // max_query * kTop
-  std::vector<int32_t> db_best_dist_;   // max_db_per_cutout
-  std::vector<int32_t> db_best_query_;  // max_db_per_cutout
 };
 
 }  // namespace mavloc

@@ -468,13 +468,16 @@ void City::MakeDetails(uint64_t seed) {
     const int ncols = std::max(1, static_cast<int>((len - 1.0) / b.window_spacing_m));
     const double margin = (len - ncols * b.window_spacing_m) / 2;
     const int floors = std::max(1, static_cast<int>((b.z_eave - b.z_ground - b.ground_floor_m - 0.6) / b.floor_m));
-    if (rng.Chance(0.4) && floors >= 2) {
+    if (rng.Chance(0.3) && floors >= 2) {
       const double depth = rng.Uniform(1.0, 1.5);
       const int every = rng.Chance(0.5) ? 1 : 2;
       const Vec3 slab_rgb = b.trim_rgb * 0.9;
       const int s_slab = surface(SurfaceKind::kBalcony, slab_rgb, b.seed + 1, b.id);
-      const Vec3 rail_rgb = rng.Chance(0.5) ? Vec3(0.15, 0.15, 0.16) : Vec3(0.85, 0.85, 0.82);
+      const double rr = rng.Uniform();
+      const Vec3 rail_rgb = rr < 0.35 ? Vec3(0.18, 0.18, 0.19) : rr < 0.7 ? Vec3(0.85, 0.85, 0.82) : Vec3(0.30, 0.36, 0.30);
       const int s_rail = surface(SurfaceKind::kRailing, rail_rgb, b.seed + 2, b.id);
+      surfaces_[s_rail].origin = p0;
+      surfaces_[s_rail].u_axis = t;  // bars run across the facade direction
       for (int f = 1; f <= floors; ++f)
         for (int c = (f % 2 == 0 && every == 2) ? 1 : 0; c < ncols; c += every) {
           const double s_mid = margin + (c + 0.5) * b.window_spacing_m;
@@ -513,6 +516,8 @@ void City::MakeDetails(uint64_t seed) {
         for (int cond = 0; cond < 2; ++cond) {
           if (cond == 1 && rng.Chance(0.6)) continue;
           const int s_aw = surface(SurfaceKind::kAwning, rgb, static_cast<uint32_t>(rng.Next()), b.id);
+          surfaces_[s_aw].origin = p0;
+          surfaces_[s_aw].u_axis = t;  // stripes along the facade
           Mesh& m = details_[cond];
           const int v0 = m.AddVertex(c0), v1 = m.AddVertex(c1), v2 = m.AddVertex(d1), v3 = m.AddVertex(d0);
           m.AddTriangle(v0, v3, v2, s_aw, object);

@@ -155,19 +155,27 @@ void WriteJpeg(const std::string& path, const cv::Mat& img, int quality) {
     throw InputError(path, "cannot write the image");
 }
 
-// Sensor look: vignetting and Gaussian noise (per frame seed), in place.
-void SensorNoise(cv::Mat* img, uint64_t seed, double sigma) {
+// Sensor look: vignetting and noise (per image seed), in place. The noise is
+// an Irwin-Hall sum of uniforms (close to Gaussian, much cheaper per pixel).
+void SensorNoise(cv::Mat* img, uint64_t seed, double sigma, double vignetting) {
   Rng rng(seed);
+  auto gauss = [&rng] {
+    // Sum of 4 uniforms: variance 4/12; scaled to unit variance.
+    const uint64_t h = rng.Next();
+    const double s = static_cast<double>(h & 0xFFFF) + static_cast<double>((h >> 16) & 0xFFFF) +
+                     static_cast<double>((h >> 32) & 0xFFFF) + static_cast<double>(h >> 48);
+    return (s / 65536.0 - 2.0) * 1.7320508075688772;
+  };
   const double cx = img->cols / 2.0, cy = img->rows / 2.0, r2max = cx * cx + cy * cy;
   for (int v = 0; v < img->rows; ++v) {
     uint8_t* row = img->ptr<uint8_t>(v);
     for (int u = 0; u < img->cols; ++u) {
       const double r2 = ((u - cx) * (u - cx) + (v - cy) * (v - cy)) / r2max;
-      const double vig = 1 - 0.22 * r2;
-      const double common = rng.Normal() * sigma * 0.6;
+      const double vig = 1 - vignetting * r2;
+      const double common = gauss() * sigma * 0.6;
       for (int c = 0; c < 3; ++c) {
-        const double x = row[3 * u + c] * vig + common + rng.Normal() * sigma * 0.8;
-        row[3 * u + c] = static_cast<uint8_t>(std::clamp(std::lround(x), 0L, 255L));
+        const double x = row[3 * u + c] * vig + common + gauss() * sigma * 0.8 + 0.5;
+        row[3 * u + c] = static_cast<uint8_t>(std::clamp(x, 0.0, 255.0));
       }
     }
   }
@@ -264,7 +272,7 @@ GenerateReport GenerateDataset(const Preset& preset, uint64_t seed, const std::s
 
       cv::Mat pano = RenderEquirect(shader_a, t.world_from_pano.world_from_cam, t.world_from_pano.position, width,
                                     preset.pano_spp, Hash(seed, 0x9A1, i), preset.threads);
-      SensorNoise(&pano, Hash(seed, 0x9A2, i), 1.2);
+      SensorNoise(&pano, Hash(seed, 0x9A2, i), 1.2, 0.0);
       if (preset.stitched) {
         WriteJpeg((out / "panoramas" / (std::string(id) + ".jpg")).string(), pano, 92);
       } else {
@@ -366,7 +374,7 @@ GenerateReport GenerateDataset(const Preset& preset, uint64_t seed, const std::s
         for (int j = 0; j < preset.frame_spp; ++j)
           sub.push_back(plan.CamPose(t + ((j + 0.5) / preset.frame_spp - 0.5) * exposure));
         cv::Mat img = RenderCamera(shader_b, rays, sub, preset.threads);
-        SensorNoise(&img, Hash(seed, 0xF12, f * 100000 + k), 2.5);
+        SensorNoise(&img, Hash(seed, 0xF12, f * 100000 + k), 2.5, 0.22);
         char name[32];
         std::snprintf(name, sizeof name, "%06d.jpg", k);
         WriteJpeg((fdir / "images" / name).string(), img, 85);

@@ -2,18 +2,25 @@
 
 #include <cmath>
 
-#include "tools/synth/rng.h"
 
 namespace mavloc::synth {
 
 namespace {
 
+// One multiply-xorshift round per lattice point: the noise is evaluated
+// several times per pixel, so the hash must be cheap (quality is ample here).
 inline double Lattice2(int64_t i, int64_t j, uint32_t seed) {
-  return Unit(Hash(static_cast<uint64_t>(i) * 0x8DA6B343ull, static_cast<uint64_t>(j) * 0xD8163841ull, seed));
+  uint64_t h = static_cast<uint64_t>(i) * 0x9E3779B97F4A7C15ull ^ static_cast<uint64_t>(j) * 0xC2B2AE3D27D4EB4Full ^
+               (static_cast<uint64_t>(seed) << 32 | seed) * 0x165667B19E3779F9ull;
+  h ^= h >> 29;
+  h *= 0xBF58476D1CE4E5B9ull;
+  h ^= h >> 32;
+  return static_cast<double>(h >> 11) * (1.0 / 9007199254740992.0);
 }
 inline double Lattice3(int64_t i, int64_t j, int64_t k, uint32_t seed) {
-  return Unit(Hash(static_cast<uint64_t>(i) * 0x8DA6B343ull, static_cast<uint64_t>(j) * 0xD8163841ull,
-                   static_cast<uint64_t>(k) * 0xCB1AB31Full, seed));
+  const uint64_t uk = static_cast<uint64_t>(k);
+  return Lattice2(static_cast<int64_t>(static_cast<uint64_t>(i) ^ (uk * 0x2545F4914F6CDD1Dull)),
+                  static_cast<int64_t>(static_cast<uint64_t>(j) + uk * 0x27D4EB2F165667C5ull), seed);
 }
 inline double Smooth(double t) { return t * t * (3 - 2 * t); }
 

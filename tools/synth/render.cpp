@@ -37,7 +37,7 @@ namespace {
 inline void Store(const Shader& shader, const Vec3& sum, int spp, uint8_t* bgr) {
   for (int c = 0; c < 3; ++c) {
     const double v = shader.ToneMap(sum[c] / spp);
-    bgr[2 - c] = static_cast<uint8_t>(std::clamp(std::lround(v), 0L, 255L));
+    bgr[2 - c] = static_cast<uint8_t>(std::clamp(v + 0.5, 0.0, 255.0));
   }
 }
 
@@ -48,6 +48,7 @@ cv::Mat RenderEquirect(const Shader& shader, const Mat3& world_from_body, const 
   const int height = width / 2;
   cv::Mat img(height, width, CV_8UC3);
   const Equirectangular eq{width, height};
+  const double pixel_angle = 2 * kPi / width;
   ParallelRows(height, threads, [&](int v) {
     uint8_t* row = img.ptr<uint8_t>(v);
     for (int u = 0; u < width; ++u) {
@@ -56,7 +57,7 @@ cv::Mat RenderEquirect(const Shader& shader, const Mat3& world_from_body, const 
       for (int k = 0; k < spp; ++k) {
         const Vec2 o = SampleOffset(k, spp, ph);
         const Vec3 dir = world_from_body * eq.BodyRay(Vec2(u + o.x(), v + o.y()));
-        sum += shader.Trace(position, dir.normalized());
+        sum += shader.Trace(position, dir.normalized(), pixel_angle);
       }
       Store(shader, sum, spp, row + 3 * u);
     }
@@ -84,6 +85,7 @@ CameraRays CameraRays::Make(const PinholeCamera& camera, int spp, uint64_t seed,
 
 cv::Mat RenderCamera(const Shader& shader, const CameraRays& rays, const std::vector<Pose>& sample_poses, int threads) {
   const int w = rays.camera.width, h = rays.camera.height, spp = rays.spp;
+  const double pixel_angle = 1.0 / rays.camera.fx;
   cv::Mat img(h, w, CV_8UC3);
   ParallelRows(h, threads, [&](int v) {
     uint8_t* row = img.ptr<uint8_t>(v);
@@ -92,7 +94,7 @@ cv::Mat RenderCamera(const Shader& shader, const CameraRays& rays, const std::ve
       for (int k = 0; k < spp; ++k) {
         const Pose& pose = sample_poses[static_cast<size_t>(k) % sample_poses.size()];
         const Vec3 cam = rays.rays[(static_cast<size_t>(v) * w + u) * spp + k].cast<double>();
-        sum += shader.Trace(pose.position, (pose.world_from_cam * cam).normalized());
+        sum += shader.Trace(pose.position, (pose.world_from_cam * cam).normalized(), pixel_angle);
       }
       Store(shader, sum, spp, row + 3 * u);
     }

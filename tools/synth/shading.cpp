@@ -26,6 +26,9 @@ Vec3 SignColour(uint64_t h) {
   return Vec3(x[0], x[1], x[2]);
 }
 
+constexpr int kToneLutSize = 8192;
+constexpr double kToneLutMax = 2.0;  // linear values above map to 255 anyway
+
 }  // namespace
 
 Vec3 Appearance::SunDirection(double azimuth_deg, double elevation_deg) {
@@ -66,13 +69,22 @@ Appearance Appearance::ConditionB(uint64_t seed) {
 }
 
 Shader::Shader(const City& city, const RayCaster& world, const Appearance& appearance)
-    : city_(city), caster_(world), mesh_(city.world(appearance.condition)), app_(appearance) {}
+    : city_(city), caster_(world), mesh_(city.world(appearance.condition)), app_(appearance) {
+  tone_lut_.resize(kToneLutSize);
+  for (int i = 0; i < kToneLutSize; ++i) {
+    double x = i * (kToneLutMax / (kToneLutSize - 1));
+    // Soft shoulder above 0.8 so that bright sky keeps some texture.
+    if (x > 0.8) x = 0.8 + 0.2 * (1 - std::exp(-(x - 0.8) / 0.2));
+    tone_lut_[i] = 255.0 * std::pow(std::min(x, 1.0), 1 / 2.2);
+  }
+}
 
 double Shader::ToneMap(double x) const {
-  x = std::max(0.0, x * app_.exposure);
-  // Soft shoulder above 0.8 so that bright sky keeps some texture.
-  if (x > 0.8) x = 0.8 + 0.2 * (1 - std::exp(-(x - 0.8) / 0.2));
-  return 255.0 * std::pow(std::min(x, 1.0), 1 / 2.2);
+  // Table lookup: the curve is evaluated for every pixel of every image.
+  const double f = std::clamp(x * app_.exposure, 0.0, kToneLutMax) * ((kToneLutSize - 1) / kToneLutMax);
+  const int i = static_cast<int>(f);
+  if (i >= kToneLutSize - 1) return tone_lut_.back();
+  return tone_lut_[i] + (tone_lut_[i + 1] - tone_lut_[i]) * (f - i);
 }
 
 Vec3 Shader::Sky(const Vec3& d) const {
@@ -81,9 +93,11 @@ Vec3 Shader::Sky(const Vec3& d) const {
     // Below the horizon with nothing hit (beyond the skirt): haze.
     return app_.horizon_rgb * 0.8;
   }
-  Vec3 c = Mix(app_.horizon_rgb, app_.zenith_rgb, std::pow(up, 0.55));
+  Vec3 c = Mix(app_.horizon_rgb, app_.zenith_rgb, std::sqrt(up));
   const double sd = std::max(0.0, d.dot(app_.sun_dir));
-  c += app_.sun_rgb.cwiseProduct(Vec3(1, 0.9, 0.7)) * (0.35 * std::pow(sd, 12) + 4.0 * std::pow(sd, 2000));
+  const double sd2 = sd * sd, sd4 = sd2 * sd2, sd12 = sd4 * sd4 * sd4;
+  const double disk = sd > 0.996 ? std::pow(sd, 2000) : 0.0;
+  c += app_.sun_rgb.cwiseProduct(Vec3(1, 0.9, 0.7)) * (0.35 * sd12 + 4.0 * disk);
   // Clouds on a plane 1 km up.
   if (up > 0.01) {
     const double k = 1000.0 / up;
@@ -93,7 +107,7 @@ Vec3 Shader::Sky(const Vec3& d) const {
     const double fade = SmoothStep(0.01, 0.12, up);
     const double shade = 0.75 + 0.35 * Fbm2(x * 3.1, y * 3.1, app_.cloud_seed + 5, 2);
     const Vec3 cloud = (app_.condition == 0 ? Vec3(0.95, 0.95, 0.96) : Vec3(0.72, 0.72, 0.74)) * shade +
-                       app_.sun_rgb * 0.15 * std::pow(sd, 6);
+                       app_.sun_rgb * 0.15 * (sd4 * sd2);
     c = Mix(c, cloud, cover * fade);
   }
   return c;
@@ -115,21 +129,22 @@ Vec3 Shader::Lit(const Vec3& albedo, const Vec3& p, const Vec3& n, double ao, bo
   return albedo.cwiseProduct(light);
 }
 
-Vec3 Shader::Trace(const Vec3& o, const Vec3& d, int depth) const {
+Vec3 Shader::Trace(const Vec3& o, const Vec3& d, int depth, double pixel_angle) const {
   const RayHit h = caster_.Cast(o, d, 0.0, 6000.0);
   if (!h.hit) return Sky(d);
   const Vec3 p = o + d * h.distance_m;
   Vec3 n = h.normal;
   if (n.dot(d) > 0) n = -n;
+  const double footprint = h.distance_m * pixel_angle / std::max(0.25, -n.dot(d));
   const Surface& s = city_.surfaces()[mesh_.material[h.triangle]];
   Vec3 c;
   const uint32_t cond = static_cast<uint32_t>(app_.condition);
   switch (s.kind) {
     case SurfaceKind::kWall:
-      c = ShadeWall(s, p, d, n, depth);
+      c = ShadeWall(s, p, d, n, depth, footprint);
       break;
     case SurfaceKind::kRoof:
-      c = Lit(ShadeRoof(s, p, n), p, n, 1.0, true);
+      c = Lit(ShadeRoof(s, p, n, footprint), p, n, 1.0, true);
       break;
     case SurfaceKind::kGround: {
       double ao = 1;
@@ -150,7 +165,7 @@ Vec3 Shader::Trace(const Vec3& o, const Vec3& d, int depth) const {
       break;
     }
     case SurfaceKind::kAwning: {
-      const double stripe = Frac((p.x() * 0.7 + p.y() * 0.7) / 0.6) < 0.5 ? 1.0 : 0.72;
+      const double stripe = Frac((p - s.origin).dot(s.u_axis) / 0.6) < 0.5 ? 1.0 : 0.55;
       c = Lit(s.rgb * stripe, p, n, 1.0, true);
       break;
     }
@@ -165,8 +180,15 @@ Vec3 Shader::Trace(const Vec3& o, const Vec3& d, int depth) const {
       c = Vec3(0.03, 0.035, 0.04) + Sky(r) * 0.25;
       break;
     }
-    case SurfaceKind::kBalcony:
     case SurfaceKind::kRailing: {
+      // Vertical bars with gaps that show what is behind (dark balcony).
+      const double bar = Frac((p - s.origin).dot(s.u_axis) / 0.12);
+      const double top = std::abs(Frac(p.z() / 1.0) - 0.0) < 0.05 ? 1.0 : 0.0;
+      const Vec3 alb = (bar < 0.35 || top > 0) ? s.rgb : Vec3(s.rgb * 0.25 + Vec3(0.04, 0.04, 0.04));
+      c = Lit(alb, p, n, 0.9, true);
+      break;
+    }
+    case SurfaceKind::kBalcony: {
       const double f = 0.9 + 0.2 * ValueNoise3(p.x() * 4, p.y() * 4, p.z() * 4, s.seed);
       c = Lit(s.rgb * f, p, n, 0.9, true);
       break;
@@ -182,7 +204,7 @@ Vec3 Shader::Trace(const Vec3& o, const Vec3& d, int depth) const {
   return Mix(c, app_.horizon_rgb, haze);
 }
 
-Vec3 Shader::ShadeRoof(const Surface& s, const Vec3& p, const Vec3& n) const {
+Vec3 Shader::ShadeRoof(const Surface& s, const Vec3& p, const Vec3& n, double footprint) const {
   const Vec3 q = p - s.origin;
   const double u = q.dot(s.u_axis), v = q.dot(s.v_axis);
   const Building& b = city_.buildings()[s.building];
@@ -200,7 +222,10 @@ Vec3 Shader::ShadeRoof(const Surface& s, const Vec3& p, const Vec3& n) const {
   const double fu = ru - col;
   double shade = 0.62 + 0.38 * fv;  // each row's lower edge overlaps the next: a dark line
   if (fu < 0.06) shade *= 0.75;
-  const double tile_var = 0.85 + 0.3 * CellHash(row, col, s.seed);
+  double tile_var = 0.85 + 0.3 * CellHash(row, col, s.seed);
+  const double blur = SmoothStep(0.06, 0.25, footprint);  // rows finer than a pixel: their mean
+  shade = shade + (0.79 - shade) * blur;
+  tile_var = tile_var + (1.0 - tile_var) * blur;
   const double dirt = 0.8 + 0.3 * Fbm2(u * 0.4, v * 0.6, s.seed + 9, 3);
   return s.rgb * (shade * tile_var * dirt);
 }
@@ -263,12 +288,13 @@ Vec3 Shader::Glass(const Vec3& p, const Vec3& d, const Vec3& n, uint64_t wh, int
   Vec3 interior = Vec3(0.035, 0.035, 0.04) * (0.6 + Unit(Hash(wh, 1)));
   if (k < 0.3) interior = Vec3(0.45, 0.42, 0.36) * (0.5 + 0.5 * Unit(Hash(wh, 2)));  // curtains
   const Vec3 r = d - 2 * d.dot(n) * n;
-  const Vec3 refl = depth == 0 ? Trace(p + n * 0.01, r, depth + 1) : Sky(r);
+  const Vec3 refl = depth == 0 ? Trace(p + n * 0.01, r, depth + 1, 0.0) : Sky(r);
   // Glass is tinted and reflects more than its Fresnel term suggests (coatings).
   return interior * (1 - fres) + refl * (0.18 + fres);
 }
 
-Vec3 Shader::ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec3& n, int depth) const {
+Vec3 Shader::ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec3& n, int depth,
+                        double footprint) const {
   const Building& b = city_.buildings()[s.building];
   const Vec3 q = p - s.origin;
   const double sm = q.dot(s.u_axis);
@@ -289,7 +315,7 @@ Vec3 Shader::ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec
         const int64_t col = static_cast<int64_t>(std::floor(uu));
         const double fu = uu - col;
         double v = 0.86 + 0.26 * CellHash(row, col, seed) + 0.08 * fine;
-        if (fv < 0.04 || fu < 0.025) v *= 0.7;
+        if (fv < 0.04 || fu < 0.025) v *= 0.7 + 0.25 * SmoothStep(0.03, 0.12, footprint);
         return b.wall_rgb * v;
       }
       case FacadeMaterial::kBrick: {
@@ -299,9 +325,13 @@ Vec3 Shader::ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec
         const double uu = su / bw + 0.5 * (row & 1);
         const int64_t col = static_cast<int64_t>(std::floor(uu));
         const double fu = uu - col;
-        if (fv < 0.16 || fu < 0.05) return Vec3(0.62, 0.60, 0.56) * (0.9 + 0.1 * fine);
-        const double v = 0.8 + 0.35 * CellHash(row, col, seed);
-        return b.wall_rgb * v;
+        // Where a pixel spans several bricks, show their mean (mortar included).
+        const double blur = SmoothStep(0.025, 0.09, footprint);
+        const Vec3 mortar(0.62, 0.60, 0.56);
+        const Vec3 mean = b.wall_rgb * 0.97 * 0.8 + mortar * 0.2;
+        const Vec3 detail = (fv < 0.16 || fu < 0.05) ? Vec3(mortar * (0.9 + 0.1 * fine))
+                                                      : Vec3(b.wall_rgb * (0.8 + 0.35 * CellHash(row, col, seed)));
+        return Mix(detail, mean, blur);
       }
       case FacadeMaterial::kPlaster:
       default: {

@@ -12,6 +12,7 @@
 #pragma once
 
 #include <cstdint>
+#include <vector>
 
 #include "builder/raycaster.h"
 #include "tools/synth/city.h"
@@ -41,16 +42,20 @@ class Shader {
   // world: a caster built over city.world(appearance.condition).
   Shader(const City& city, const RayCaster& world, const Appearance& appearance);
   // Linear RGB (roughly 0..1.5) seen along origin + t * unit_dir.
-  Vec3 Trace(const Vec3& origin, const Vec3& unit_dir) const { return Trace(origin, unit_dir, 0); }
+  // pixel_angle_rad: angular size of a pixel; fine texture (bricks, joints,
+  // tiles) fades to its mean where a pixel covers more than it (no moire).
+  Vec3 Trace(const Vec3& origin, const Vec3& unit_dir, double pixel_angle_rad = 0.0) const {
+    return Trace(origin, unit_dir, 0, pixel_angle_rad);
+  }
   Vec3 Sky(const Vec3& unit_dir) const;
   // Linear RGB -> 8-bit sRGB-like value with the condition's exposure.
   double ToneMap(double linear) const;
   const Appearance& appearance() const { return app_; }
 
  private:
-  Vec3 Trace(const Vec3& origin, const Vec3& unit_dir, int depth) const;
-  Vec3 ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec3& n, int depth) const;
-  Vec3 ShadeRoof(const Surface& s, const Vec3& p, const Vec3& n) const;
+  Vec3 Trace(const Vec3& origin, const Vec3& unit_dir, int depth, double pixel_angle_rad) const;
+  Vec3 ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec3& n, int depth, double footprint_m) const;
+  Vec3 ShadeRoof(const Surface& s, const Vec3& p, const Vec3& n, double footprint_m) const;
   Vec3 ShadeGround(const Vec3& p, const Vec3& n, double* ao) const;
   Vec3 Glass(const Vec3& p, const Vec3& d, const Vec3& n, uint64_t window_hash, int depth) const;
   Vec3 Lit(const Vec3& albedo, const Vec3& p, const Vec3& n, double ao, bool shadow_ray, double extra_shadow = 1) const;
@@ -60,6 +65,7 @@ class Shader {
   const RayCaster& caster_;
   const Mesh& mesh_;
   Appearance app_;
+  std::vector<double> tone_lut_;
 };
 
 }  // namespace mavloc::synth

@@ -678,5 +678,195 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
       << ToString(record.status);
 }
 
+
+// ---- images end to end: rendered facade, real features, both thread modes ----------
+
+// A facade texture of random rectangles and discs (corners for ORB), 25 px/m.
+constexpr double kTexturePxPerM = 25.0;
+cv::Mat FacadeTexture(uint64_t seed) {
+  const int w = static_cast<int>((kFacadeMaxE - kFacadeMinE) * kTexturePxPerM);
+  const int h = static_cast<int>((kFacadeMaxU - kFacadeMinU) * kTexturePxPerM);
+  cv::Mat t(h, w, CV_8UC1, cv::Scalar(120));
+  uint64_t rng = seed;
+  for (int i = 0; i < w * h / 400; ++i) {
+    const int x = static_cast<int>(RandomIndex(rng, static_cast<uint32_t>(w)));
+    const int y = static_cast<int>(RandomIndex(rng, static_cast<uint32_t>(h)));
+    const int s = 4 + static_cast<int>(RandomIndex(rng, 30));
+    const cv::Scalar grey(static_cast<double>(RandomIndex(rng, 256)));
+    if (RandomIndex(rng, 2))
+      cv::rectangle(t, cv::Rect(x, y, s, s / 2 + 3), grey, cv::FILLED);
+    else
+      cv::circle(t, cv::Point(x, y), s / 2, grey, cv::FILLED);
+  }
+  cv::GaussianBlur(t, t, cv::Size(3, 3), 0.8);
+  return t;
+}
+
+// Renders the facade seen by a camera (with its distortion) at pose_rel.
+cv::Mat RenderFacade(const cv::Mat& texture, const Pose& pose_rel, const PinholeCamera& camera) {
+  cv::Mat map_x(camera.height, camera.width, CV_32FC1), map_y(camera.height, camera.width, CV_32FC1);
+  for (int v = 0; v < camera.height; ++v)
+    for (int u = 0; u < camera.width; ++u) {
+      Vec3 hit;
+      float tx = -1000, ty = -1000;
+      if (HitFacade(pose_rel, camera, Vec2(u, v), &hit)) {
+        tx = static_cast<float>((hit.x() - kFacadeMinE) * kTexturePxPerM);
+        ty = static_cast<float>((kFacadeMaxU - hit.z()) * kTexturePxPerM);
+      }
+      map_x.at<float>(v, u) = tx;
+      map_y.at<float>(v, u) = ty;
+    }
+  cv::Mat out;
+  cv::remap(texture, out, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(200));
+  return out;
+}
+
+// Tile from rendered cutouts with real ORB features; 3D points by ray cast.
+TileContent RenderedTile(const cv::Mat& texture) {
+  Scene s = MakeScene(1, 0, 0);
+  TileContent& c = s.content;
+  FeatureOptions fo;
+  fo.max_keypoints = 1500;
+  FeatureExtractor extractor(fo);
+  FeatureSet features(fo.max_keypoints);
+  for (int k = 0; k < 7; ++k) {
+    const double e = -60.0 + 20.0 * k;
+    TileContentPanorama pano;
+    pano.id = "pano" + std::to_string(k);
+    pano.world_from_pano.position = kOrigin + Vec3(e, 0, 2.5);
+    pano.geotag_world_from_pano = pano.world_from_pano;
+    c.panoramas.push_back(pano);
+    const Pose cam_rel{WorldFromCamYawPitch(0, 10), Vec3(e, 0, 2.5)};
+    const cv::Mat image = RenderFacade(texture, cam_rel, s.cutout_camera);
+    extractor.Extract(image, cv::Mat(), &features);
+    TileContentCutout cut;
+    cut.id = pano.id + "_y000_p10";
+    cut.panorama = static_cast<uint32_t>(k);
+    cut.pitch_deg = 10;
+    cut.hfov_deg = 90;
+    cut.width = 640;
+    cut.height = 360;
+    cut.fx = s.cutout_camera.fx;
+    cut.fy = s.cutout_camera.fy;
+    cut.cx = s.cutout_camera.cx;
+    cut.cy = s.cutout_camera.cy;
+    cut.world_from_cam = Pose{cam_rel.world_from_cam, cam_rel.position + kOrigin};
+    cut.feature_begin = static_cast<uint32_t>(c.keypoints.size());
+    for (int i = 0; i < features.size(); ++i) {
+      const Keypoint& kp = features.keypoints()[i];
+      Vec3 hit;
+      if (!HitFacade(cam_rel, s.cutout_camera, Vec2(kp.x, kp.y), &hit)) continue;
+      TileKeypoint tk;
+      tk.x = kp.x;
+      tk.y = kp.y;
+      tk.size = kp.size_px;
+      tk.angle = kp.angle_deg;
+      tk.response = kp.response;
+      tk.octave = kp.octave;
+      c.keypoints.push_back(tk);
+      c.descriptors.insert(c.descriptors.end(), features.descriptor(i), features.descriptor(i) + 64);
+      c.points3d.push_back(TilePoint3f{static_cast<float>(hit.x()), static_cast<float>(hit.y()),
+                                       static_cast<float>(hit.z())});
+    }
+    cut.feature_count = static_cast<uint32_t>(c.keypoints.size() - cut.feature_begin);
+    c.cutouts.push_back(cut);
+  }
+  return c;
+}
+
+TEST(RuntimePipeline, RenderedFlightSameOutputInBothThreadModesAndRuns) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  namespace fs = std::filesystem;
+  ScratchDir dir("rendered");
+  const cv::Mat texture = FacadeTexture(seed);
+  WriteTile(dir.File("tile.mavdb"), RenderedTile(texture));
+  auto tile = TileReader::Open(dir.File("tile.mavdb"));
+
+  // The AR.Drone front camera of DESIGN.md, with its strong distortion.
+  CameraInfo camera;
+  camera.camera.width = 640;
+  camera.camera.height = 360;
+  camera.camera.fx = 558.27;
+  camera.camera.fy = 558.61;
+  camera.camera.cx = 329.0;
+  camera.camera.cy = 178.92;
+  camera.camera.dist = {-0.514, 0.277, 0.0004, -0.0001, 0};
+  if (std::getenv("MAVLOC_TEST_NODIST")) camera.camera.dist = {0, 0, 0, 0, 0};
+  fs::create_directories(dir.path() / "flight" / "images");
+  WriteCameraYaml(dir.File("flight/camera.yaml"), camera);
+  const Geodesy geo("EPSG:21781");
+  uint64_t rng = seed + 11;
+  std::vector<FrameRecord> frames;
+  std::vector<Pose> truth;
+  constexpr int kFrames = 10;
+  for (int i = 0; i < kFrames; ++i) {
+    Pose p = DronePose(rng, -20.0 + 4.0 * i);
+    p.position.y() -= 5.0;  // 9-13 m from the facade: scale within ORB's pyramid of the cutouts'
+    truth.push_back(p);
+    char name[32];
+    std::snprintf(name, sizeof name, "%06d.png", i);
+    cv::imwrite(dir.File(std::string("flight/images/") + name), RenderFacade(texture, p, camera.camera));
+    FrameRecord r;
+    r.frame_id = i;
+    r.t_s = 0.5 * i;
+    r.image = name;
+    const Vec3 llh = geo.Wgs84FromWorld(p.position + kOrigin + Vec3(3, -2, 1));
+    r.gps_lat_deg = llh.x();
+    r.gps_lon_deg = llh.y();
+    r.gps_height_m = llh.z();
+    frames.push_back(r);
+  }
+  WriteFrames(dir.File("flight/frames.csv"), frames);
+
+  auto run = [&](int threads, const std::string& out, double budget_ms = 0) {
+    FlightFolderSource source(dir.File("flight"));
+    RuntimeProfile profile = TestProfile();
+    profile.threads = threads;
+    profile.budget_ms = budget_ms;
+    Localizer localizer(*tile, *source.camera(), profile);
+    FrontEnd front(*source.camera(), profile, QueryFeatureTypeForTile(*tile));
+    PosesSink sink(out);
+    TimingCounters counters;
+    PipelineOptions po;
+    po.threads = threads;
+    po.verbose = std::getenv("MAVLOC_TEST_VERBOSE") != nullptr;
+    RunPipeline(source, front, localizer, sink, profile, po, &counters);
+    sink.Close();
+    if (budget_ms == 0) EXPECT_GT(counters.Summarise(Stage::kFeatures).samples, 0u);
+    std::vector<PoseRecord> rows = ReadPoses(out);
+    for (auto& r : rows) r.ms = 0;  // wall time: the only column allowed to differ
+    return rows;
+  };
+  const auto one = run(1, dir.File("one.csv"));
+  const auto two = run(2, dir.File("two.csv"));
+  const auto again = run(2, dir.File("again.csv"));
+  ASSERT_EQ(one.size(), static_cast<size_t>(kFrames));
+  int ok = 0;
+  for (int i = 0; i < kFrames; ++i) {
+    EXPECT_EQ(FormatPoseRow(one[i]), FormatPoseRow(two[i])) << "frame " << i;
+    EXPECT_EQ(FormatPoseRow(two[i]), FormatPoseRow(again[i])) << "frame " << i;
+    if (one[i].status != PoseStatus::kOk) continue;
+    ++ok;
+    const double err = (one[i].world_from_cam.position - truth[i].position - kOrigin).norm();
+    if (std::getenv("MAVLOC_TEST_VERBOSE"))
+      std::printf("frame %d: %.3f m %.3f deg, sigma E %.3f m\n", i, err,
+                  RotationAngleDeg(one[i].world_from_cam.world_from_cam, truth[i].world_from_cam),
+                  std::sqrt(one[i].covariance(0, 0)));
+    // One planar facade seen from 10 m with a 60 deg lens, database points
+    // from ORB keypoints of coarse pyramid levels (~0.1 m off): position and
+    // rotation trade off along the plane, so the bounds are loose.
+    EXPECT_LT(err, 1.5) << "frame " << i;
+    EXPECT_LT(RotationAngleDeg(one[i].world_from_cam.world_from_cam, truth[i].world_from_cam), 8.0) << "frame " << i;
+  }
+  EXPECT_GE(ok, kFrames * 7 / 10) << "rendered frames localized";
+  // A budget no frame can meet: every frame still gets its row, over_budget.
+  for (int threads : {1, 2}) {
+    const auto late = run(threads, dir.File("late.csv"), 1e-3);
+    ASSERT_EQ(late.size(), static_cast<size_t>(kFrames));
+    for (const PoseRecord& r : late) EXPECT_EQ(r.status, PoseStatus::kOverBudget) << r.frame_id;
+  }
+  std::printf("[ rendered ] %d of %d frames ok\n", ok, kFrames);
+}
 }  // namespace
 }  // namespace mavloc

@@ -59,6 +59,11 @@ struct RefineOptions {
   // uncertainty along its weakest direction (from the cost curvature) above this.
   double max_position_sigma_m = 0.5;
   double max_rotation_sigma_deg = 0.5;
+  // Flag unrefined if fewer columns than this share have a segmented skyline.
+  double min_sky_fraction = 0.25;
+  // Neighbouring skyline columns are not independent: the curvature-based
+  // covariance is inflated by this many columns per independent measurement.
+  double correlated_columns = 32;
 
   // Empty if the options are usable, else the reason.
   std::string Check() const;
@@ -76,14 +81,17 @@ struct RefineReport {
   double median_residual_after_deg = 0;
   int iterations = 0;     // cost evaluations, all levels
   // world_from_pano poses; as in PanoramaTruth, Pose::world_from_cam holds the
-  // rotation from the panorama BODY frame to the world. `final` equals
-  // `initial` when not refined.
+  // rotation from the panorama BODY frame to the world. `final` is the pose to
+  // use: the optimum if refined, else `initial`. `optimised` is the optimum
+  // found in any case (for diagnostics).
   Pose initial;
   Pose final;
+  Pose optimised;
   // 1-sigma uncertainty from the curvature of the cost at the optimum:
   // weakest position direction (metres) and weakest rotation (degrees).
   double position_sigma_m = 0;
   double rotation_sigma_deg = 0;
+  Vec3 weakest_direction = Vec3::Zero();  // unit (E, N, U) of position_sigma_m
   double seconds = 0;
 };
 
@@ -132,7 +140,7 @@ RefineReport RefinePanoramaPose(const cv::Mat& equirect_bgr, const Pose& world_f
                                 cv::Mat* overlay_before = nullptr, cv::Mat* overlay_after = nullptr);
 
 // One row per panorama: pano_id, refined, reason, score_before, score_after,
-// residual_before_deg, residual_after_deg, iterations, the final pose
+// residual_before_deg, residual_after_deg, iterations, the optimised pose
 // (E, N, U, qw, qx, qy, qz, yaw_deg, pitch_deg, roll_deg), the change from
 // the initial pose (dpos_m, drot_deg), position_sigma_m, rotation_sigma_deg,
 // seconds. Atomic.

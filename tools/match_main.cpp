@@ -3,6 +3,7 @@
 // builder's view simulation), and writes the verified matches as CSV
 // xa,ya,xb,yb,score; optionally draws them. Exit codes: 0 done, 1 bad input,
 // 2 bad usage.
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <sstream>
@@ -34,6 +35,9 @@ constexpr const char* kUsage =
     "    --ratio R              ratio test (default 0.9)\n"
     "    --threshold-px P       homography RANSAC threshold (default 3)\n"
     "    --no-verify            write the raw matches\n"
+    "    --max-side N           downscale images whose longer side exceeds N px before\n"
+    "                           matching (default 1024; 0: never); coordinates are\n"
+    "                           written in the original pixels\n"
     "    --all                  write raw matches with a 'verified' column 0/1\n";
 
 struct UsageError {
@@ -66,6 +70,20 @@ cv::Mat ReadImage(const std::string& path) {
   return image;
 }
 
+// Area-downscales so that the longer side is at most max_side_px (0: never).
+cv::Mat Downscale(const cv::Mat& image, int max_side_px, double* scale) {
+  const int side = std::max(image.cols, image.rows);
+  *scale = 1;
+  if (max_side_px <= 0 || side <= max_side_px) return image;
+  *scale = static_cast<double>(max_side_px) / side;
+  cv::Mat out;
+  cv::resize(image, out, cv::Size(), *scale, *scale, cv::INTER_AREA);
+  return out;
+}
+
+// Working pixel -> original pixel (pixel centres: x_w = s (x + 0.5) - 0.5).
+float ToOriginal(float x, double scale) { return static_cast<float>((x + 0.5) / scale - 0.5); }
+
 std::string Fmt(double v, int decimals) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
@@ -97,6 +115,7 @@ int main(int argc, char** argv) {
     std::vector<std::string> positional;
     std::string out_path, draw_path;
     bool all = false;
+    int max_side_px = 1024;
     mavloc::PairMatchOptions options;
     for (int i = 1; i < argc; ++i) {
       const std::string arg = argv[i];
@@ -117,19 +136,29 @@ int main(int argc, char** argv) {
       else if (arg == "--threshold-px") options.verification.homography_threshold_px = ParseNumber(arg, value());
       else if (arg == "--no-verify") options.verify = false;
       else if (arg == "--all") all = true;
+      else if (arg == "--max-side") max_side_px = static_cast<int>(ParseNumber(arg, value()));
       else if (arg == "-h" || arg == "--help") { std::fputs(kUsage, stdout); return 0; }
       else if (!arg.empty() && arg[0] == '-') throw UsageError{"unknown option " + arg};
       else positional.push_back(arg);
     }
     if (positional.size() != 2) throw UsageError{"need exactly two images"};
     if (out_path.empty()) throw UsageError{"--out is required"};
+    if (max_side_px < 0) throw UsageError{"--max-side must be >= 0"};
     for (const std::string& why : {options.features.Check(), options.views.Check(), options.matcher.Check(),
                                    options.verification.Check()})
       if (!why.empty()) throw UsageError{why};
 
     const cv::Mat a = ReadImage(positional[0]);
     const cv::Mat b = ReadImage(positional[1]);
-    const mavloc::PairMatchResult r = mavloc::MatchImagePair(a, b, options);
+    double scale_a = 1, scale_b = 1;  // working pixels per original pixel
+    const cv::Mat wa = Downscale(a, max_side_px, &scale_a);
+    const cv::Mat wb = Downscale(b, max_side_px, &scale_b);
+    mavloc::PairMatchResult r = mavloc::MatchImagePair(wa, wb, options);
+    for (auto* list : {&r.raw, &r.verified})
+      for (auto& m : *list) {
+        m.xa = ToOriginal(m.xa, scale_a); m.ya = ToOriginal(m.ya, scale_a);
+        m.xb = ToOriginal(m.xb, scale_b); m.yb = ToOriginal(m.yb, scale_b);
+      }
 
     std::vector<std::string> header = {"xa", "ya", "xb", "yb", "score"};
     if (all) header.push_back("verified");

@@ -206,6 +206,7 @@ Localizer::Localizer(const TileReader& tile, const CameraInfo& camera, const Run
   pose_options_.ransac.min_iterations = std::min(10, profile_.max_ransac_iterations);
   pose_options_.final_refine_iterations = profile_.refine_iterations;
   pose_options_.body_from_cam = camera_.body_from_cam;
+  pose_options_.sigma_px = profile_.pixel_sigma_px > 0 ? profile_.pixel_sigma_px : -1.0;
   std::string why;
   if (!pose_options_.Check(&why)) throw InputError("profile", "pose options: " + why);
   mc_options_.num_subsets = profile_.monte_carlo_subsets;

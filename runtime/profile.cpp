@@ -42,6 +42,7 @@ void VisitFields(P& p, F&& f) {
   f("ransac_confidence", p.ransac_confidence);
   f("min_inliers", p.min_inliers);
   f("refine_iterations", p.refine_iterations);
+  f("pixel_sigma_px", p.pixel_sigma_px);
   f("monte_carlo_subsets", p.monte_carlo_subsets);
   f("monte_carlo_subset_size", p.monte_carlo_subset_size);
   f("monte_carlo_min_valid", p.monte_carlo_min_valid);
@@ -151,6 +152,8 @@ std::string RuntimeProfile::Check() const {
   if (min_inliers < 6) return Reason("min_inliers", "must be >= 6 (a pose and a covariance need them)");
   if (min_inliers > max_matches) return Reason("min_inliers", "must be <= max_matches");
   if (refine_iterations < 0 || refine_iterations > 100) return Reason("refine_iterations", "must be in [0, 100]");
+  if (!(pixel_sigma_px >= 0) || !std::isfinite(pixel_sigma_px))
+    return Reason("pixel_sigma_px", "must be >= 0 (0: estimated from the residuals)");
   if (monte_carlo_subsets < 0) return Reason("monte_carlo_subsets", "must be >= 0 (0: analytic only)");
   if (monte_carlo_subset_size < 4) return Reason("monte_carlo_subset_size", "must be >= 4 (EPnP)");
   if (monte_carlo_subset_size > min_inliers)

@@ -54,6 +54,7 @@ struct RuntimeProfile {
   int refine_iterations = 10;              // LM on the inliers
 
   // ---- uncertainty ----------------------------------------------------------------
+  double pixel_sigma_px = 1.0;       // image noise of the analytic covariance; 0: estimated from residuals
   int monte_carlo_subsets = 200;     // EPnP subsets for the Monte Carlo covariance (seed: 1000)
   int monte_carlo_subset_size = 8;   // correspondences per subset (the seed's non-minimal 8)
   int monte_carlo_min_valid = 20;    // fewer valid subsets: the Monte Carlo estimate is not trusted

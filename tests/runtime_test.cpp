@@ -839,6 +839,7 @@ TEST(RuntimePipeline, RenderedFlightSameOutputInBothThreadModesAndRuns) {
     return rows;
   };
   const auto one = run(1, dir.File("one.csv"));
+  int inside95 = 0;
   const auto two = run(2, dir.File("two.csv"));
   const auto again = run(2, dir.File("again.csv"));
   ASSERT_EQ(one.size(), static_cast<size_t>(kFrames));
@@ -853,6 +854,8 @@ TEST(RuntimePipeline, RenderedFlightSameOutputInBothThreadModesAndRuns) {
       std::printf("frame %d: %.3f m %.3f deg, sigma E %.3f m\n", i, err,
                   RotationAngleDeg(one[i].world_from_cam.world_from_cam, truth[i].world_from_cam),
                   std::sqrt(one[i].covariance(0, 0)));
+    const Vec3 d = one[i].world_from_cam.position - truth[i].position - kOrigin;
+    inside95 += InsidePositionEllipsoid95(d, one[i].covariance);
     // One planar facade seen from 10 m with a 60 deg lens, database points
     // from ORB keypoints of coarse pyramid levels (~0.1 m off): position and
     // rotation trade off along the plane, so the bounds are loose.
@@ -866,7 +869,7 @@ TEST(RuntimePipeline, RenderedFlightSameOutputInBothThreadModesAndRuns) {
     ASSERT_EQ(late.size(), static_cast<size_t>(kFrames));
     for (const PoseRecord& r : late) EXPECT_EQ(r.status, PoseStatus::kOverBudget) << r.frame_id;
   }
-  std::printf("[ rendered ] %d of %d frames ok\n", ok, kFrames);
+  std::printf("[ rendered ] %d of %d frames ok, %d inside their 95%% position ellipsoid\n", ok, kFrames, inside95);
 }
 }  // namespace
 }  // namespace mavloc

@@ -40,6 +40,7 @@ min_inliers: 12
 refine_iterations: 10
 
 # ---- uncertainty ----
+pixel_sigma_px: 1.0         # 0: estimated from the inlier residuals
 monte_carlo_subsets: 200
 monte_carlo_subset_size: 8
 monte_carlo_min_valid: 20

@@ -20,6 +20,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
 
 #include "builder/tile_writer.h"
 #include "common/dataset_io.h"
@@ -472,6 +473,31 @@ TEST(RuntimeFrameSource, AbsentDevicesAndFilesAreRefusedClearly) {
   }
   EXPECT_THROW(VideoFileSource("/nonexistent/video.avi"), InputError);
   EXPECT_THROW(FlightFolderSource("/nonexistent/flight"), InputError);
+}
+
+TEST(RuntimeFrameSource, VideoFileGivesGrayFramesInOrder) {
+  ScratchDir dir("video");
+  const std::string path = dir.File("clip.avi");
+  {
+    cv::VideoWriter writer(path, cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0,
+                           cv::Size(64, 48), true);
+    if (!writer.isOpened()) GTEST_SKIP() << "OpenCV cannot write MJPEG AVI here";
+    for (int i = 0; i < 5; ++i) {
+      cv::Mat bgr(48, 64, CV_8UC3, cv::Scalar(40 * i, 40 * i, 40 * i));
+      writer.write(bgr);
+    }
+  }
+  VideoFileSource source(path);
+  Frame f;
+  for (int i = 0; i < 5; ++i) {
+    ASSERT_EQ(source.Next(&f), FrameRead::kFrame) << i;
+    EXPECT_EQ(f.frame_id, i);
+    EXPECT_NEAR(f.t_s, 0.1 * i, 1e-6);
+    EXPECT_EQ(f.gray.type(), CV_8UC1);
+    EXPECT_EQ(f.gray.cols, 64);
+    EXPECT_NEAR(cv::mean(f.gray)[0], 40 * i, 6);
+  }
+  EXPECT_EQ(source.Next(&f), FrameRead::kEnd);
 }
 
 TEST(RuntimeTile, AnotherSchemaVersionIsRefused) {

@@ -1,4 +1,5 @@
 // mavloc-synth --preset NAME --seed N --out DIR [--zoom Z] [--stitched] [--threads T] [--quiet]
+//              [--preview DIR]
 // Writes one synthetic dataset (DATASET.md) with ground truth; see
 // docs/synthetic_world.md.
 #include <chrono>
@@ -8,22 +9,25 @@
 
 #include "common/error.h"
 #include "tools/synth/generator.h"
+#include "tools/synth/preview.h"
 
 namespace {
 
 void Usage() {
   std::fprintf(stderr,
                "usage: mavloc-synth --preset tiny|small|zurich --seed N --out DIR [--zoom Z] [--stitched]\n"
-               "                    [--threads T] [--quiet]\n");
+               "                    [--threads T] [--quiet] [--preview DIR]\n"
+               "  --preview DIR: also write the pictures of docs/synthetic_world.md into DIR\n"
+               "  --preview-only: only the pictures, of an existing dataset in --out (same preset and seed)\n");
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string preset_name, out;
+  std::string preset_name, out, preview;
   long long seed = -1;
   int zoom = -1, threads = -1;
-  bool stitched = false, quiet = false;
+  bool stitched = false, quiet = false, preview_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -40,6 +44,8 @@ int main(int argc, char** argv) {
       else if (a == "--zoom") zoom = std::stoi(value());
       else if (a == "--threads") threads = std::stoi(value());
       else if (a == "--stitched") stitched = true;
+      else if (a == "--preview") preview = value();
+      else if (a == "--preview-only") preview_only = true;
       else if (a == "--quiet") quiet = true;
       else if (a == "--help" || a == "-h") {
         Usage();
@@ -63,6 +69,14 @@ int main(int argc, char** argv) {
     if (zoom >= 0) preset.zoom = zoom;
     if (threads > 0) preset.threads = threads;
     preset.stitched = stitched;
+    if (preview_only) {
+      if (preview.empty()) {
+        std::fprintf(stderr, "mavloc-synth: --preview-only needs --preview DIR\n");
+        return 2;
+      }
+      mavloc::synth::WritePreviews(preset, static_cast<uint64_t>(seed), out, preview);
+      return 0;
+    }
     const auto t0 = std::chrono::steady_clock::now();
     const auto r = mavloc::synth::GenerateDataset(preset, static_cast<uint64_t>(seed), out, !quiet);
     const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -71,6 +85,7 @@ int main(int argc, char** argv) {
                  "%d frames over %.0f m, %.1f s\n",
                  r.buildings, r.cadastral_triangles, r.world_triangles, r.panoramas, r.route_length_m, r.frames,
                  r.flight_length_m, s);
+    if (!preview.empty()) mavloc::synth::WritePreviews(preset, static_cast<uint64_t>(seed), out, preview);
   } catch (const mavloc::InputError& e) {
     std::fprintf(stderr, "mavloc-synth: %s\n", e.what());
     return 1;

@@ -117,9 +117,9 @@ int main(int argc, char** argv) {
       std::cerr << "mavloc-build: panorama " << id << " left out: " << message << "\n";
     std::fprintf(stderr,
                  "mavloc-build: %s: %d of %d panoramas (%d refined), %d cutouts, %zu features, %zu words, "
-                 "%.1f MB in %.1f s\n",
+                 "%.1f MB in %.1f s (%.1f s CPU)\n",
                  options.out_path.c_str(), r.panoramas_built, r.panoramas_total, r.panoramas_refined, r.cutouts,
-                 r.features, r.words, r.tile_bytes / 1e6, r.seconds);
+                 r.features, r.words, r.tile_bytes / 1e6, r.seconds, r.cpu_seconds);
     return 0;
   } catch (const mavloc::InputError& e) {
     std::cerr << "mavloc-build: " << e.what() << "\n";

@@ -14,6 +14,8 @@
 #include <sstream>
 #include <thread>
 
+#include <sys/resource.h>
+
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -46,6 +48,14 @@ constexpr const char* kBuilderVersion = "mavloc-build 0.1";
 
 using Clock = std::chrono::steady_clock;
 double SecondsSince(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// CPU time of the whole process (all threads), user + system.
+double ProcessCpuSeconds() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
 
 std::string Hex64(uint64_t v) {
   char buf[17];
@@ -316,6 +326,7 @@ std::string BuildOptions::Text() const {
 
 BuildReport RunBuild(const BuildOptions& options) {
   const auto t_build = Clock::now();
+  const double cpu_build = ProcessCpuSeconds();
   {
     const std::string why = options.Check();
     if (!why.empty()) throw InputError("options", why);
@@ -354,16 +365,19 @@ BuildReport RunBuild(const BuildOptions& options) {
   const int n = static_cast<int>(panos.size());
   const std::vector<CutoutSpec> specs = MakeCutoutSpecs(options.cutouts);
 
+  double stage_cpu0 = 0;
   auto stage_begin = [&](const std::string& name) {
     report.stage_order.push_back(name);
     progress.Line("[" + name + "] ...");
+    stage_cpu0 = ProcessCpuSeconds();
     return Clock::now();
   };
   auto stage_end = [&](const std::string& name, Clock::time_point t0) {
     StageCounts& c = report.stages[name];
     c.seconds = SecondsSince(t0);
+    c.cpu_seconds = ProcessCpuSeconds() - stage_cpu0;
     progress.Line("[" + name + "] " + std::to_string(c.done) + " done, " + std::to_string(c.cached) + " cached, " +
-                  std::to_string(c.failed) + " failed in " + Fmt("%.2f s", c.seconds));
+                  std::to_string(c.failed) + " failed in " + Fmt("%.2f s", c.seconds) + Fmt(" (%.2f s CPU)", c.cpu_seconds));
   };
   std::mutex count_mutex;
   auto count = [&](const std::string& stage, int done, int cached, int failed) {
@@ -798,14 +812,17 @@ BuildReport RunBuild(const BuildOptions& options) {
 
   // Timings of this run, for docs and inspection.
   {
-    CsvWriter w((fs::path(work) / "timings.csv").string(), {"stage", "done", "cached", "failed", "seconds"});
+    CsvWriter w((fs::path(work) / "timings.csv").string(),
+                {"stage", "done", "cached", "failed", "seconds", "cpu_seconds"});
     for (const std::string& s : report.stage_order) {
       const StageCounts& c = report.stages[s];
-      w.Row({s, std::to_string(c.done), std::to_string(c.cached), std::to_string(c.failed), FormatFixed(c.seconds, 3)});
+      w.Row({s, std::to_string(c.done), std::to_string(c.cached), std::to_string(c.failed), FormatFixed(c.seconds, 3),
+             FormatFixed(c.cpu_seconds, 3)});
     }
     w.Close();
   }
   report.seconds = SecondsSince(t_build);
+  report.cpu_seconds = ProcessCpuSeconds() - cpu_build;
   return report;
 }
 

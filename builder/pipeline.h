@@ -67,7 +67,8 @@ struct StageCounts {
   int done = 0;     // items (panoramas, or 1 for whole-tile stages) computed in this run
   int cached = 0;   // items whose stamp matched
   int failed = 0;
-  double seconds = 0;
+  double seconds = 0;      // wall time
+  double cpu_seconds = 0;  // CPU time of the process (user + system) during the stage
 };
 
 struct BuildReport {
@@ -82,6 +83,7 @@ struct BuildReport {
   size_t words = 0;
   uint64_t tile_bytes = 0;
   double seconds = 0;
+  double cpu_seconds = 0;
   std::string work_dir;
 };
 

@@ -629,6 +629,7 @@ TEST(Pipeline, BadPanoramasAreRefusedByNameWhileTheOthersBuild) {
 
   BuildOptions o = FastOptions(ds.string(), dir.File("bad.mavdb"));
   o.cutouts.yaws_deg = {90};
+  o.refine = true;  // one panorama: the refinement stage runs inside the pipeline
   const BuildReport r = RunBuild(o);
   ASSERT_EQ(r.failed_panoramas.size(), 2u);
   EXPECT_EQ(r.failed_panoramas[0].first, missing);
@@ -640,6 +641,21 @@ TEST(Pipeline, BadPanoramasAreRefusedByNameWhileTheOthersBuild) {
   auto tile = TileReader::Open(o.out_path);
   ASSERT_EQ(tile->num_panoramas(), 1u);
   EXPECT_EQ(tile->panorama(0).id, geotags[0].pano_id);
+  // The stored poses: the geotag as converted, and the refined one, which is
+  // closer to the truth when the refinement accepted it (else the same).
+  const TilePanoramaView pano = tile->panorama(0);
+  Pose truth;
+  for (const auto& t : ReadPanoramaTruth(src + "/groundtruth/panoramas.csv"))
+    if (t.pano_id == pano.id) truth = t.world_from_pano;
+  const double geotag_error_m = (pano.geotag_world_from_pano.position - truth.position).norm();
+  const double final_error_m = (pano.world_from_pano.position - truth.position).norm();
+  EXPECT_EQ(r.panoramas_refined, pano.refined ? 1 : 0);
+  if (pano.refined)
+    EXPECT_LT(final_error_m, geotag_error_m);
+  else
+    EXPECT_EQ(final_error_m, geotag_error_m);
+  std::cerr << "panorama " << pano.id << ": geotag " << geotag_error_m << " m from the truth, final " << final_error_m
+            << " m (" << (pano.refined ? "refined" : "unrefined") << ")\n";
 
   // Nothing usable left: the build fails as a whole, naming the cause.
   fs::remove_all(ds / "panoramas" / "tiles" / geotags[0].pano_id);

@@ -1,3 +1,9 @@
+// GCC 12 reports false -Wmaybe-uninitialized inside Eigen's fixed-size
+// SelfAdjointEigenSolver (tridiagonalisation); silenced for this file only so
+// that MAVLOC_WERROR builds pass.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 #include "common/epnp.h"
 
 #include <Eigen/Eigenvalues>

@@ -4,6 +4,7 @@
 #include <bit>
 #include <cmath>
 #include <cstring>
+#include <limits>
 
 #include <Eigen/Eigenvalues>
 #include <opencv2/imgproc.hpp>
@@ -197,6 +198,12 @@ Localizer::Localizer(const TileReader& tile, const CameraInfo& camera, const Run
                                       " bytes is not a multiple of 8 holding " +
                                       std::to_string(DescriptorBytes(type)) + " bytes");
   geodesy_ = std::make_unique<Geodesy>(std::string(tile.crs()));
+  {
+    // Optical axis in the body frame; its yaw is the mounting offset (0 for
+    // the default forward-looking camera).
+    const Vec3 axis = camera_.body_from_cam.col(2);
+    mount_yaw_offset_deg_ = std::hypot(axis.x(), axis.y()) > 1e-6 ? RadToDeg(std::atan2(axis.x(), axis.y())) : 0.0;
+  }
 
   pose_options_.max_reprojection_error_px = profile_.reprojection_threshold_px;
   pose_options_.focal_px = 0.5 * (undistorted_.fx + undistorted_.fy);
@@ -249,7 +256,12 @@ Localizer::~Localizer() = default;
 
 void Localizer::PrepareRecord(PoseRecord* record) { record->cutout.reserve(256); }
 
-int Localizer::CandidatesNear(double e, double n, double radius_m) {
+namespace {
+// Horizontal yaw (deg, clockwise from grid North) of a direction.
+double YawOfDirectionDeg(const Vec3& d) { return RadToDeg(std::atan2(d.x(), d.y())); }
+}  // namespace
+
+int Localizer::CandidatesNear(double e, double n, double radius_m, double heading_deg) {
   const size_t total = tile_.CutoutsWithin(e, n, radius_m, near_.data(), near_.size());
   const size_t count = std::min(total, near_.size());
   const Vec3 origin = tile_.origin();
@@ -257,6 +269,10 @@ int Localizer::CandidatesNear(double e, double n, double radius_m) {
   for (size_t i = 0; i < count; ++i) {
     const uint32_t c = near_[i];
     if (tile_.cutout_keypoints(c).empty()) continue;
+    if (std::isfinite(heading_deg) && profile_.candidate_max_heading_diff_deg < 180) {
+      const double cutout_yaw = YawOfDirectionDeg(tile_.cutout(c).world_from_cam.world_from_cam.col(2));
+      if (std::abs(WrapDeg180(cutout_yaw - heading_deg)) > profile_.candidate_max_heading_diff_deg) continue;
+    }
     const Vec3 p = tile_.cutout_position_rel(c);
     const double de = p.x() + origin.x() - e, dn = p.y() + origin.y() - n;
     ranked_[ranked++] = {de * de + dn * dn, c};
@@ -341,7 +357,8 @@ int Localizer::CandidatesGlobal(const PreparedFrame& frame, Deadline deadline) {
 int Localizer::SelectCandidates(const PreparedFrame& frame, Deadline deadline) {
   // 1. The last pose, if recent.
   if (has_prior_ && std::abs(frame.t_s - prior_t_s_) <= profile_.prior_max_age_s) {
-    const int n = CandidatesNear(prior_position_.x(), prior_position_.y(), profile_.candidate_radius_m);
+    const int n = CandidatesNear(prior_position_.x(), prior_position_.y(), profile_.candidate_radius_m,
+                                 prior_heading_deg_);
     if (n > 0) {
       info_.prior = PriorKind::kLastPose;
       return n;
@@ -351,7 +368,12 @@ int Localizer::SelectCandidates(const PreparedFrame& frame, Deadline deadline) {
   if (frame.gps_lat_deg && frame.gps_lon_deg) {
     const Vec3 w = geodesy_->WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, frame.gps_height_m.value_or(0.0));
     if (w.allFinite()) {
-      const int n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m);
+      const double heading = frame.mag_yaw_deg ? WrapDeg180(*frame.mag_yaw_deg + mount_yaw_offset_deg_)
+                                               : std::numeric_limits<double>::quiet_NaN();
+      int n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, heading);
+      // A wrong magnetometer must not leave the frame without candidates.
+      if (n == 0 && std::isfinite(heading))
+        n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, std::numeric_limits<double>::quiet_NaN());
       if (n > 0) {
         info_.prior = PriorKind::kGps;
         return n;
@@ -572,6 +594,10 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
       if (counted > 0 && 2 * behind > counted) status = PoseStatus::kImplausible;
     }
   }
+  if (status == PoseStatus::kOk && frame.mag_yaw_deg && profile_.max_mag_yaw_diff_deg < 180) {
+    const double yaw = BodyYawDeg(pose.world_from_cam, camera_.body_from_cam);
+    if (std::abs(WrapDeg180(yaw - *frame.mag_yaw_deg)) > profile_.max_mag_yaw_diff_deg) status = PoseStatus::kImplausible;
+  }
   if (status == PoseStatus::kOk) {
     if (!have_cov) {
       status = PoseStatus::kUncertain;
@@ -600,6 +626,7 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
   has_prior_ = true;
   prior_position_ = pose.position;
   prior_t_s_ = frame.t_s;
+  prior_heading_deg_ = YawOfDirectionDeg(pose.world_from_cam.col(2));
   clock.Lap(times, Stage::kOutput);
   finish(PoseStatus::kOk);
 }

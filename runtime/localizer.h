@@ -138,7 +138,9 @@ class Localizer {
  private:
   struct Correspondence;
   int SelectCandidates(const PreparedFrame& frame, Deadline deadline);
-  int CandidatesNear(double e, double n, double radius_m);
+  // heading_deg: yaw of the drone camera's optical axis (NaN: unknown);
+  // cutouts looking more than candidate_max_heading_diff_deg away are skipped.
+  int CandidatesNear(double e, double n, double radius_m, double heading_deg);
   int CandidatesGlobal(const PreparedFrame& frame, Deadline deadline);
   int WordOf(const uint8_t* descriptor) const;
 
@@ -159,6 +161,8 @@ class Localizer {
   bool has_prior_ = false;
   Vec3 prior_position_ = Vec3::Zero();  // absolute
   double prior_t_s_ = 0;
+  double prior_heading_deg_ = 0;         // optical-axis yaw of the last pose
+  double mount_yaw_offset_deg_ = 0;      // optical-axis yaw minus body yaw (camera mounting)
 
   // Per-frame buffers, sized at construction.
   std::vector<uint32_t> near_;                        // spatial index output (num_cutouts)

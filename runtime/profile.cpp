@@ -25,6 +25,7 @@ void VisitFields(P& p, F&& f) {
   f("fast_threshold", p.fast_threshold);
   f("candidate_radius_m", p.candidate_radius_m);
   f("max_candidates", p.max_candidates);
+  f("candidate_max_heading_diff_deg", p.candidate_max_heading_diff_deg);
   f("prior_max_age_s", p.prior_max_age_s);
   f("global_candidates", p.global_candidates);
   f("max_db_features_per_cutout", p.max_db_features_per_cutout);
@@ -54,6 +55,7 @@ void VisitFields(P& p, F&& f) {
   f("pano_height_above_ground_m", p.pano_height_above_ground_m);
   f("min_height_above_ground_m", p.min_height_above_ground_m);
   f("max_height_above_ground_m", p.max_height_above_ground_m);
+  f("max_mag_yaw_diff_deg", p.max_mag_yaw_diff_deg);
 }
 
 std::string Reason(const char* field, const std::string& what) { return std::string(field) + " " + what; }
@@ -133,6 +135,8 @@ std::string RuntimeProfile::Check() const {
   if (!finite_ge(candidate_radius_m, 0) || candidate_radius_m == 0)
     return Reason("candidate_radius_m", "must be > 0");
   if (max_candidates < 1 || max_candidates > 256) return Reason("max_candidates", "must be in [1, 256]");
+  if (!(candidate_max_heading_diff_deg > 0 && candidate_max_heading_diff_deg <= 180))
+    return Reason("candidate_max_heading_diff_deg", "must be in (0, 180]");
   if (!finite_ge(prior_max_age_s, 0)) return Reason("prior_max_age_s", "must be >= 0");
   if (global_candidates < 1 || global_candidates > max_candidates)
     return Reason("global_candidates", "must be in [1, max_candidates]");
@@ -169,6 +173,8 @@ std::string RuntimeProfile::Check() const {
   if (!std::isfinite(min_height_above_ground_m)) return Reason("min_height_above_ground_m", "must be finite");
   if (!(max_height_above_ground_m > min_height_above_ground_m))
     return Reason("max_height_above_ground_m", "must be > min_height_above_ground_m");
+  if (!(max_mag_yaw_diff_deg > 0 && max_mag_yaw_diff_deg <= 180))
+    return Reason("max_mag_yaw_diff_deg", "must be in (0, 180]");
   return {};
 }
 

@@ -30,6 +30,8 @@ struct RuntimeProfile {
   // ---- candidates ---------------------------------------------------------------
   double candidate_radius_m = 40.0;  // cutouts within this horizontal distance of the prior
   int max_candidates = 8;            // cutouts matched per frame (the seed used 8 neighbours)
+  double candidate_max_heading_diff_deg = 90.0;  // skip cutouts looking farther away from the
+                                                 // drone camera's heading (last pose or magnetometer); 180: off
   double prior_max_age_s = 5.0;      // the last pose is a prior only this long
   int global_candidates = 8;         // cutouts taken from the global index without a prior
   int max_db_features_per_cutout = 32768;  // capacity per cutout (matcher, verification)
@@ -71,6 +73,8 @@ struct RuntimeProfile {
   double pano_height_above_ground_m = 2.5; // street-level camera height: ground = pano U - this
   double min_height_above_ground_m = -1.0; // a fix lower than ground + this is under the ground
   double max_height_above_ground_m = 120.0;
+  double max_mag_yaw_diff_deg = 45.0;      // a fix whose body yaw differs more from the frame's
+                                           // magnetometer heading is implausible; 180: off
 
   // Empty if valid, else the reason (names the field).
   std::string Check() const;

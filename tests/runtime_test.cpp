@@ -702,6 +702,19 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
   localizer.Solve(noise, &record, &times);
   EXPECT_TRUE(record.status == PoseStatus::kNoMatch || record.status == PoseStatus::kTooFewInliers)
       << ToString(record.status);
+
+  // A magnetometer heading opposite to the fix: implausible (the candidates
+  // fall back to all directions, so a wrong compass cannot starve a frame);
+  // a heading that agrees: ok.
+  localizer.ResetPrior();
+  MakeFrame(scene, DronePose(rng, 10), 4, rng, localizer.geodesy(), &f);
+  f.mag_yaw_deg = 180.0;
+  localizer.Solve(f, &record, &times);
+  EXPECT_EQ(record.status, PoseStatus::kImplausible) << ToString(record.status);
+  localizer.ResetPrior();
+  f.mag_yaw_deg = 5.0;
+  localizer.Solve(f, &record, &times);
+  EXPECT_EQ(record.status, PoseStatus::kOk) << ToString(record.status);
 }
 
 

@@ -17,6 +17,7 @@ fast_threshold: 12
 # ---- candidates ----
 candidate_radius_m: 40.0
 max_candidates: 8
+candidate_max_heading_diff_deg: 90.0   # 180: heading not used
 prior_max_age_s: 5.0
 global_candidates: 8
 max_db_features_per_cutout: 32768
@@ -54,3 +55,4 @@ max_distance_to_cutout_m: 25.0
 pano_height_above_ground_m: 2.5
 min_height_above_ground_m: -1.0
 max_height_above_ground_m: 120.0
+max_mag_yaw_diff_deg: 45.0          # 180: the magnetometer is not used

@@ -872,7 +872,9 @@ TEST(RuntimePipeline, RenderedFlightSameOutputInBothThreadModesAndRuns) {
     po.verbose = std::getenv("MAVLOC_TEST_VERBOSE") != nullptr;
     RunPipeline(source, front, localizer, sink, profile, po, &counters);
     sink.Close();
-    if (budget_ms == 0) EXPECT_GT(counters.Summarise(Stage::kFeatures).samples, 0u);
+    if (budget_ms == 0) {
+      EXPECT_GT(counters.Summarise(Stage::kFeatures).samples, 0u);
+    }
     std::vector<PoseRecord> rows = ReadPoses(out);
     for (auto& r : rows) r.ms = 0;  // wall time: the only column allowed to differ
     return rows;

@@ -15,6 +15,10 @@
 #include <memory>
 #include <sstream>
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -44,16 +48,47 @@ using testing::ScratchDir;
 
 // ---- shared data -------------------------------------------------------------
 
-// The tiny synthetic dataset, generated on first use and removed at exit.
+// ctest runs every test in its own process (gtest_discover_tests), so the
+// data shared by the tests lives in the build tree, made by the first process
+// that needs it under an exclusive file lock, with a marker written last (an
+// interrupted generation is redone).
+std::string SharedDataDir() {
+  const fs::path dir = fs::path(MAVLOC_BIN_DIR).parent_path() / "test_data" / "builder";
+  fs::create_directories(dir);
+  return dir.string();
+}
+
+class FileLock {
+ public:
+  explicit FileLock(const std::string& path) : fd_(::open(path.c_str(), O_RDWR | O_CREAT, 0644)) {
+    if (fd_ >= 0) ::flock(fd_, LOCK_EX);
+  }
+  ~FileLock() {
+    if (fd_ >= 0) {
+      ::flock(fd_, LOCK_UN);
+      ::close(fd_);
+    }
+  }
+
+ private:
+  int fd_;
+};
+
+// The tiny synthetic world (seed 1), without flights (the builder reads none).
 const std::string& TinyDataset() {
-  static std::unique_ptr<ScratchDir> dir;
   static std::string path;
   if (path.empty()) {
-    dir = std::make_unique<ScratchDir>("builder_tiny");
-    synth::Preset preset = synth::PresetByName("tiny");
-    preset.flights = 0;  // the builder reads no flight
-    path = (dir->path() / "tiny").string();
-    synth::GenerateDataset(preset, 1, path, false);
+    const std::string dir = SharedDataDir();
+    FileLock lock(dir + "/tiny.lock");
+    const std::string ds = dir + "/tiny";
+    if (!fs::exists(dir + "/tiny.complete")) {
+      fs::remove_all(ds);
+      synth::Preset preset = synth::PresetByName("tiny");
+      preset.flights = 0;
+      synth::GenerateDataset(preset, 1, ds, false);
+      testing::WriteText(dir + "/tiny.complete", "synth tiny seed 1, no flights\n");
+    }
+    path = ds;
   }
   return path;
 }
@@ -73,18 +108,23 @@ BuildOptions FastOptions(const std::string& dataset, const std::string& out) {
   return o;
 }
 
-// One build of the tiny world shared by the read-only tests below.
+// One build of the tiny world shared by the read-only tests below. Its work
+// directory persists in the build tree, so the processes after the first find
+// every stage cached (the pipeline's own cache).
 struct SharedBuild {
-  std::unique_ptr<ScratchDir> dir;
   BuildOptions options;
   BuildReport report;
 };
 const SharedBuild& TinyBuild() {
   static SharedBuild b;
-  if (!b.dir) {
-    b.dir = std::make_unique<ScratchDir>("builder_out");
-    b.options = FastOptions(TinyDataset(), b.dir->File("tiny.mavdb"));
+  static bool done = false;
+  if (!done) {
+    const std::string dir = SharedDataDir();
+    const std::string dataset = TinyDataset();
+    FileLock lock(dir + "/build.lock");
+    b.options = FastOptions(dataset, dir + "/tiny.mavdb");
     b.report = RunBuild(b.options);
+    done = true;
   }
   return b;
 }
@@ -572,9 +612,14 @@ TEST(Pipeline, TileLoadsWithTheExpectedCounts) {
 }
 
 TEST(Pipeline, WorkDirectoryCacheRedoesOnlyWhatChanged) {
-  const SharedBuild& b = TinyBuild();
-  const int n = b.report.panoramas_built;
-  BuildOptions o = b.options;
+  // Its own work directory: the shared one must not change under other tests.
+  ScratchDir dir("builder_cache");
+  const BuildOptions first_options = FastOptions(TinyDataset(), dir.File("tiny.mavdb"));
+  const BuildReport first = RunBuild(first_options);
+  const int n = first.panoramas_built;
+  ASSERT_GT(n, 0);
+  for (const std::string& s : first.stage_order) EXPECT_EQ(first.stages.at(s).cached, 0) << s;
+  BuildOptions o = first_options;
   // Same inputs and options: nothing is redone, and the tile is unchanged.
   const uint64_t before = FileDigest(o.out_path);
   const BuildReport again = RunBuild(o);
@@ -601,7 +646,7 @@ TEST(Pipeline, WorkDirectoryCacheRedoesOnlyWhatChanged) {
   EXPECT_DOUBLE_EQ(tile->cutout(0).hfov_deg, 80);
   // Back to the first options: the same bytes as the first build
   // (deterministic output), recomputed since the stamps now say hfov 80.
-  o.cutouts.hfov_deg = b.options.cutouts.hfov_deg;
+  o.cutouts.hfov_deg = first_options.cutouts.hfov_deg;
   RunBuild(o);
   EXPECT_EQ(FileDigest(o.out_path), before);
 }

@@ -77,10 +77,12 @@ Scene PlanarScene(uint64_t& rng, int n) {
   const double tilt = DegToRad(RandomUniform(rng, -60, 60));
   const Vec3 normal_cam = Eigen::AngleAxisd(tilt, tilt_axis) * Vec3(0, 0, -1);  // faces the camera
   const Vec3 on_plane_cam(0, 0, dist);
-  for (int i = 0; i < n; ++i) {
+  while (static_cast<int>(s.X.size()) < n) {
     const Vec2 xn = RandomImagePointNormalized(rng);
     const Vec3 ray(xn.x(), xn.y(), 1);
     const double t = normal_cam.dot(on_plane_cam) / normal_cam.dot(ray);
+    // Grazing rays meet the plane behind the camera or very far: resample.
+    if (!(t > 0.5 && t < 5 * dist)) continue;
     s.X.push_back(s.truth.WorldFromCam(t * ray));
     s.x.push_back(xn);
   }

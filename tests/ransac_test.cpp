@@ -303,8 +303,10 @@ TEST(AbsolutePose, DeadlineAndIterationCapEndTheSearch) {
   o.ransac.min_iterations = 0;
   r = est.Estimate(s.x.data(), s.X.data(), 400, nullptr, o, FarDeadline(), rng, mask.data());
   EXPECT_EQ(r.iterations, 20);
-  EXPECT_TRUE(r.termination == RansacTermination::kMaxIterations || r.termination == RansacTermination::kDegenerate)
-      << ToString(r.termination);
+  // A lucky early sample may still converge within 20 iterations.
+  EXPECT_TRUE(r.termination == RansacTermination::kMaxIterations || r.termination == RansacTermination::kDegenerate ||
+              (r.termination == RansacTermination::kConverged && r.success))
+      << ToString(r.termination) << " inliers " << r.num_inliers;
 }
 
 TEST(AbsolutePose, SameSeedSameResultBitForBit) {

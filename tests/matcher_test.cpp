@@ -30,12 +30,26 @@
 
 // ---- heap allocation counter: this binary replaces the global operator new
 // (malloc-based, so free in operator delete matches; GCC cannot see that).
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+// Not under AddressSanitizer, which owns operator new/delete itself and
+// reports the mix as alloc-dealloc-mismatch: the count test is skipped there.
+#if defined(__SANITIZE_ADDRESS__)
+#define MAVLOC_COUNT_ALLOCATIONS 0
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define MAVLOC_COUNT_ALLOCATIONS 0
+#endif
+#endif
+#ifndef MAVLOC_COUNT_ALLOCATIONS
+#define MAVLOC_COUNT_ALLOCATIONS 1
+#endif
+
 namespace {
 std::atomic<bool> g_count_allocations{false};
 std::atomic<long> g_allocations{0};
 }  // namespace
 
+#if MAVLOC_COUNT_ALLOCATIONS
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 void* operator new(std::size_t size) {
   if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
   if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
@@ -46,6 +60,7 @@ void operator delete(void* p) noexcept { std::free(p); }
 void operator delete[](void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+#endif
 
 namespace mavloc {
 namespace {
@@ -569,6 +584,7 @@ TEST(Matcher, DeadlineAndBadInput) {
 // ---- no heap allocation in steady state ----------------------------------------
 
 TEST(Matcher, NoHeapAllocationPerCall) {
+  if (!MAVLOC_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting is off under AddressSanitizer";
   std::mt19937_64 rng(TestSeed());
   const int nq = 1000, ndb = 4000, cutouts = 8;
   std::vector<uint8_t> q = RandomDescriptors(nq, 64, &rng), db = RandomDescriptors(ndb * cutouts, 64, &rng);

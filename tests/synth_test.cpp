@@ -12,6 +12,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <chrono>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -56,19 +57,44 @@ class TinyDataset : public ::testing::Test {
     // same seed) instead of generating one, for quick iterations.
     if (const char* reuse = std::getenv("MAVLOC_SYNTH_TINY_DIR")) {
       dir_ = reuse;
-      keep_ = true;
       status_ = fs::exists(dir_ / "dataset.json") ? 0 : 1;
       return;
     }
-    dir_ = UniqueTempDir("tiny");
-    const std::string cmd = std::string(MAVLOC_BIN_DIR) + "/mavloc-synth --preset tiny --seed " +
-                            std::to_string(seed_) + " --out " + dir_.string() + " --quiet";
-    status_ = std::system(cmd.c_str());
-  }
-  static void TearDownTestSuite() {
-    if (keep_) return;
+    // ctest runs every test in its own process, so the dataset is cached in
+    // the temp directory under a name made of the seed and the program's
+    // size and time stamp (a rebuilt generator makes a new one). It is made
+    // in a private directory and renamed into place, so concurrent tests
+    // never see half a dataset.
+    const fs::path bin = fs::path(MAVLOC_BIN_DIR) / "mavloc-synth";
     std::error_code ec;
-    fs::remove_all(dir_, ec);
+    const auto stamp = fs::last_write_time(bin, ec).time_since_epoch().count();
+    const std::string key = "mavloc_synth_tiny_" + std::to_string(seed_) + "_" +
+                            std::to_string(fs::file_size(bin, ec)) + "_" + std::to_string(stamp);
+    dir_ = fs::temp_directory_path() / key;
+    // One process generates (it holds the lock directory), the others wait.
+    const fs::path lock = fs::temp_directory_path() / (key + ".lock");
+    for (int waited_s = 0;; ++waited_s) {
+      if (fs::exists(dir_ / "dataset.json")) {
+        status_ = 0;
+        return;
+      }
+      if (fs::create_directory(lock, ec) || waited_s > 300) break;  // ours, or a stale lock
+      std::this_thread::sleep_for(std::chrono::seconds(1));
+    }
+    const fs::path work = UniqueTempDir("tiny_work");
+    const std::string cmd = bin.string() + " --preset tiny --seed " + std::to_string(seed_) + " --out " +
+                            work.string() + " --quiet";
+    status_ = std::system(cmd.c_str());
+    if (status_ == 0) fs::rename(work, dir_, ec);
+    if (status_ != 0 || ec) fs::remove_all(work, ec);
+    fs::remove(lock, ec);
+    if (status_ != 0) return;
+    // Older caches of this seed (previous builds) are removed.
+    for (const auto& e : fs::directory_iterator(fs::temp_directory_path(), ec)) {
+      const std::string name = e.path().filename().string();
+      if (name.rfind("mavloc_synth_tiny_" + std::to_string(seed_) + "_", 0) == 0 && e.path() != dir_)
+        fs::remove_all(e.path(), ec);
+    }
   }
   void SetUp() override {
     ASSERT_EQ(status_, 0) << "mavloc-synth failed (seed " << seed_ << ")";
@@ -91,7 +117,6 @@ class TinyDataset : public ::testing::Test {
   static inline uint64_t seed_ = 0;
   static inline fs::path dir_;
   static inline int status_ = -1;
-  static inline bool keep_ = false;
 };
 
 // Top silhouette of the model per column: for each sampled column, the first

@@ -376,6 +376,7 @@ std::string RefineOptions::Check() const {
   if (max_evaluations < 200) return "max_evaluations must be >= 200";
   if (!(agree_tolerance_deg > 0)) return "agree_tolerance_deg must be > 0";
   if (!(min_score_after >= 0 && min_score_after <= 1)) return "min_score_after must be in [0, 1]";
+  if (!(max_median_residual_deg > 0)) return "max_median_residual_deg must be > 0";
   if (!(max_position_sigma_m > 0 && max_rotation_sigma_deg > 0)) return "sigma limits must be > 0";
   if (!(min_sky_fraction >= 0 && min_sky_fraction <= 1)) return "min_sky_fraction must be in [0, 1]";
   if (!(correlated_columns >= 1)) return "correlated_columns must be >= 1";
@@ -576,6 +577,8 @@ RefineReport RefinePanoramaPose(const cv::Mat& equirect_bgr, const Pose& world_f
     return fail("optimum too far from the geotag (" + FormatFixed(dpos, 2) + " m, " + FormatFixed(drot, 2) + " deg)");
   if (rep.score_after < options.min_score_after)
     return fail("outlines disagree: only " + FormatFixed(100 * rep.score_after, 0) + "% of the columns agree");
+  if (!(rep.median_residual_after_deg <= options.max_median_residual_deg))
+    return fail("outlines agree poorly: median residual " + FormatFixed(rep.median_residual_after_deg, 3) + " deg");
   if (!(rep.position_sigma_m <= options.max_position_sigma_m))
     return fail("weakly observed: position sigma " + FormatFixed(rep.position_sigma_m, 2) + " m along (" +
                 FormatFixed(rep.weakest_direction.x(), 2) + " " + FormatFixed(rep.weakest_direction.y(), 2) + " " +

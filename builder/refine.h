@@ -53,8 +53,12 @@ struct RefineOptions {
   int max_evaluations = 6000;
   // Acceptance: a column "agrees" if |model - image skyline| is below this.
   double agree_tolerance_deg = 0.5;
-  // Flag the result unrefined if fewer columns than this share agree.
+  // Flag the result unrefined if fewer columns than this share agree, or if
+  // the median |model - image| skyline residual stays above the limit (on the
+  // synthetic worlds good registrations end below 0.12 deg; the two worst of
+  // zurich, 0.26 m / 0.46 deg and 0.62 m / 1.65 deg, ended at 0.24 and 0.19).
   double min_score_after = 0.5;
+  double max_median_residual_deg = 0.15;
   // Flag unrefined if the pose is weakly observed: the 1-sigma position
   // uncertainty along its weakest direction (from the cost curvature) above this.
   double max_position_sigma_m = 0.5;

@@ -9,21 +9,13 @@
 #include "common/camera.h"
 #include "common/rotation.h"
 #include "tests/test_util.h"
+#include "tools/synth/generator.h"
 
 namespace mavloc {
 namespace {
 
-PinholeCamera ArDroneFront() {
-  PinholeCamera c;
-  c.width = 640;
-  c.height = 360;
-  c.fx = 558.27;
-  c.fy = 558.61;
-  c.cx = 329.00;
-  c.cy = 178.92;
-  c.dist = {-0.514, 0.277, 0.0004, -0.0001, 0.0};
-  return c;
-}
+// The strong AR.Drone 2.0 lens (DESIGN.md), as the synthetic world uses it.
+PinholeCamera ArDroneFront() { return synth::ArDroneCamera(); }
 
 TEST(Rotation, NorthTurnsIntoHeading) {
   // DATASET.md: Rz(-yaw) turns North (0,1,0) into (sin yaw, cos yaw, 0).

@@ -9,6 +9,7 @@
 #include "common/dataset_io.h"
 #include "common/error.h"
 #include "tests/test_util.h"
+#include "tools/synth/generator.h"
 
 namespace mavloc {
 namespace {
@@ -313,6 +314,16 @@ TEST(FirmwareConfig, ArDroneCameraParses) {
   EXPECT_EQ(c.camera.height, 360);
   EXPECT_NEAR(c.camera.fx, 558.27, 1e-9);
   EXPECT_NEAR(c.camera.dist[0], -0.514, 1e-12);
+  // The deployable camera and the one the synthetic world renders with are
+  // the same camera: they must not drift apart.
+  const PinholeCamera synth_cam = synth::ArDroneCamera();
+  EXPECT_EQ(c.camera.width, synth_cam.width);
+  EXPECT_EQ(c.camera.height, synth_cam.height);
+  EXPECT_DOUBLE_EQ(c.camera.fx, synth_cam.fx);
+  EXPECT_DOUBLE_EQ(c.camera.fy, synth_cam.fy);
+  EXPECT_DOUBLE_EQ(c.camera.cx, synth_cam.cx);
+  EXPECT_DOUBLE_EQ(c.camera.cy, synth_cam.cy);
+  for (int i = 0; i < 5; ++i) EXPECT_DOUBLE_EQ(c.camera.dist[i], synth_cam.dist[i]) << i;
 }
 }  // namespace
 }  // namespace mavloc

@@ -1,0 +1,112 @@
+#!/usr/bin/env bash
+# The COLMAP peer (issue 6, docs/peers.md): what a vision engineer would reach
+# for instead of mavloc. A COLMAP model of the tile's regular cutouts with
+# their KNOWN poses (features, matching, triangulation with fixed poses), then
+# the flight's undistorted frames registered against it; their poses go back
+# to a DATASET.md poses.csv that mavloc-eval scores.
+#
+#   tools/colmap_peer.sh --dataset DIR --work WORKDIR --flight ID --out poses.csv
+#                        [--db TILE] [--colmap-work DIR] [--threads 2]
+#                        [--pairs-per-frame 16] [--db-radius-m 30]
+#
+#   --work         the builder's work directory of the tile (cutouts/ PNGs)
+#   --db           the tile (default: WORKDIR without its ".work" suffix, the
+#                  builder's default work directory of TILE being TILE.work)
+#   --colmap-work  COLMAP's database, images and models (default: OUT.colmap);
+#                  emptied first
+#   programs from ${MAVLOC_BUILD_DIR:-build}/bin (mavloc-colmap-export).
+#
+# Time per frame (poses.csv `ms`) = wall time of the registration stage
+# (query feature extraction + query matching + image_registrator) / frames;
+# building the model is reported apart, as the builder's time is for mavloc.
+# Exit status: 0 done, 77 skipped (COLMAP not installed), 1 failure, 2 usage.
+set -euo pipefail
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+BIN="${MAVLOC_BUILD_DIR:-$ROOT/build}/bin"
+DATASET="" WORK="" FLIGHT="" OUT="" TILE="" CW="" THREADS=2 PAIRS=16 RADIUS=30
+usage() { sed -n '8,20p' "$0" >&2; }
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --dataset) DATASET="$2"; shift 2 ;;
+    --work) WORK="$2"; shift 2 ;;
+    --flight) FLIGHT="$2"; shift 2 ;;
+    --out) OUT="$2"; shift 2 ;;
+    --db) TILE="$2"; shift 2 ;;
+    --colmap-work) CW="$2"; shift 2 ;;
+    --threads) THREADS="$2"; shift 2 ;;
+    --pairs-per-frame) PAIRS="$2"; shift 2 ;;
+    --db-radius-m) RADIUS="$2"; shift 2 ;;
+    -h|--help) usage; exit 0 ;;
+    *) echo "colmap_peer: unknown option $1" >&2; usage; exit 2 ;;
+  esac
+done
+if [ -z "$DATASET" ] || [ -z "$WORK" ] || [ -z "$FLIGHT" ] || [ -z "$OUT" ]; then
+  echo "colmap_peer: --dataset, --work, --flight and --out are required" >&2; usage; exit 2
+fi
+if ! command -v colmap >/dev/null 2>&1; then
+  echo "colmap_peer: SKIPPED: COLMAP is not installed (Debian: apt-get install colmap); no poses written." >&2
+  exit 77
+fi
+for tool in sqlite3 "$BIN/mavloc-colmap-export"; do
+  command -v "$tool" >/dev/null 2>&1 || { echo "colmap_peer: $tool not found (sqlite3: apt-get install sqlite3; mavloc-colmap-export: build the tools)" >&2; exit 1; }
+done
+[ -n "$TILE" ] || TILE="${WORK%/}"; TILE="${TILE%.work}"
+[ -f "$TILE" ] || { echo "colmap_peer: tile $TILE not found (give --db)" >&2; exit 1; }
+[ -n "$CW" ] || CW="${OUT%.csv}.colmap"
+FLIGHT_DIR="$DATASET/flights/$FLIGHT"
+[ -f "$FLIGHT_DIR/frames.csv" ] || { echo "colmap_peer: $FLIGHT_DIR/frames.csv not found" >&2; exit 1; }
+
+LOG="$CW/colmap.log"
+rm -rf "$CW"; mkdir -p "$CW/sparse"
+now() { date +%s.%N; }
+run() {  # a COLMAP step; its chatter goes to the log, a failure shows its tail
+  echo "colmap_peer: colmap $1" >&2
+  if ! colmap "$@" >>"$LOG" 2>&1; then
+    echo "colmap_peer: 'colmap $1' failed; last lines of $LOG:" >&2; tail -20 "$LOG" >&2; exit 1
+  fi
+}
+SIFT_X=(--SiftExtraction.use_gpu 0 --SiftExtraction.num_threads "$THREADS")
+SIFT_M=(--SiftMatching.use_gpu 0 --SiftMatching.num_threads "$THREADS")
+FIXED=(--Mapper.ba_refine_focal_length 0 --Mapper.ba_refine_principal_point 0 --Mapper.ba_refine_extra_params 0)
+
+# ---- the model: cutouts with known poses, triangulated -----------------------
+T0=$(now)
+"$BIN/mavloc-colmap-export" prepare --db "$TILE" --work "$WORK" --flight "$FLIGHT_DIR" --out "$CW" \
+  --pairs-per-frame "$PAIRS" --db-radius-m "$RADIUS"
+run feature_extractor --database_path "$CW/database.db" --image_path "$CW/images" \
+  --image_list_path "$CW/db_list.txt" --ImageReader.camera_model PINHOLE --ImageReader.single_camera 1 \
+  --ImageReader.camera_params "$(cat "$CW/db_camera.txt")" "${SIFT_X[@]}"
+run matches_importer --database_path "$CW/database.db" --match_list_path "$CW/db_pairs.txt" \
+  --match_type pairs "${SIFT_M[@]}"
+sqlite3 "$CW/database.db" "SELECT image_id, name, camera_id FROM images" >"$CW/db_ids.txt"
+"$BIN/mavloc-colmap-export" model --db "$TILE" --ids "$CW/db_ids.txt" --out "$CW/sparse/known"
+mkdir -p "$CW/sparse/triangulated"
+run point_triangulator --database_path "$CW/database.db" --image_path "$CW/images" \
+  --input_path "$CW/sparse/known" --output_path "$CW/sparse/triangulated" "${FIXED[@]}"
+T1=$(now)
+
+# ---- registration of the flight's frames -------------------------------------
+run feature_extractor --database_path "$CW/database.db" --image_path "$CW/images" \
+  --image_list_path "$CW/query_list.txt" --ImageReader.camera_model PINHOLE --ImageReader.single_camera 1 \
+  --ImageReader.camera_params "$(cat "$CW/query_camera.txt")" "${SIFT_X[@]}"
+if [ -s "$CW/query_pairs.txt" ]; then
+  run matches_importer --database_path "$CW/database.db" --match_list_path "$CW/query_pairs.txt" \
+    --match_type pairs "${SIFT_M[@]}"
+fi
+mkdir -p "$CW/sparse/registered"
+run image_registrator --database_path "$CW/database.db" --input_path "$CW/sparse/triangulated" \
+  --output_path "$CW/sparse/registered" "${FIXED[@]}"
+T2=$(now)
+mkdir -p "$CW/sparse/registered_txt" "$CW/sparse/triangulated_txt"
+run model_converter --input_path "$CW/sparse/registered" --output_path "$CW/sparse/registered_txt" --output_type TXT
+run model_converter --input_path "$CW/sparse/triangulated" --output_path "$CW/sparse/triangulated_txt" --output_type TXT
+
+FRAMES=$(($(wc -l <"$FLIGHT_DIR/frames.csv") - 1))
+MS=$(awk -v a="$T1" -v b="$T2" -v n="$FRAMES" 'BEGIN { printf "%.1f", (b - a) * 1000 / (n > 0 ? n : 1) }')
+"$BIN/mavloc-colmap-export" poses --db "$TILE" --flight "$FLIGHT_DIR" --model "$CW/sparse/registered_txt" \
+  --out "$OUT" --ms-per-frame "$MS"
+POINTS=$(grep -vc '^#' "$CW/sparse/triangulated_txt/points3D.txt" || true)
+awk -v a="$T0" -v b="$T1" -v c="$T2" -v n="$FRAMES" -v p="$POINTS" -v t="$THREADS" 'BEGIN {
+  printf "colmap_peer: model %.1f s wall (%d points), registration %.1f s wall for %d frames = %.0f ms per frame (%s threads)\n",
+         b - a, p, c - b, n, (c - b) * 1000 / (n > 0 ? n : 1), t }' >&2
+echo "colmap_peer: wrote $OUT (COLMAP files in $CW)" >&2

@@ -18,3 +18,7 @@ endforeach()
 if(TARGET tile_test AND TARGET mavloc-inspect)
   add_dependencies(tile_test mavloc-inspect)
 endif()
+# The plot tests run mavloc-eval as a program.
+if(TARGET eval_plots_test AND TARGET mavloc-eval)
+  add_dependencies(eval_plots_test mavloc-eval)
+endif()

@@ -1,0 +1,240 @@
+// mavloc-bench runtime: what mavloc-localize costs on one flight.
+//
+//  - tile load: TileReader::Open with and without the payload checksum
+//    (TileOpenOptions), repeated and alternated; the page cache is warm after
+//    the first open, so this is the hot-start cost (a cold start adds the
+//    disk read).
+//  - the pipeline of runtime/pipeline.h, exactly as mavloc-localize runs it
+//    (same profile, same budget), with 1 and 2 threads alternated run by
+//    run: per-stage median and p99 from its TimingCounters, throughput in
+//    frames/s, statuses; resident memory (VmHWM) after these runs.
+//  - heap allocations per frame in steady state, counted with this binary's
+//    global operator new: capture (FrameSource::Next), front end
+//    (FrontEnd::Prepare: undistort + features) and solver
+//    (Localizer::Solve: candidates to output, DESIGN.md's zero-allocation
+//    set), after a warm-up pass over the same prepared frames.
+//  - with --dataset: the DATASET.md section 4 metrics (tools/evaluation.h).
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "common/dataset_io.h"
+#include "common/error.h"
+#include "common/tile_reader.h"
+#include "runtime/budget.h"
+#include "runtime/frame_source.h"
+#include "runtime/localizer.h"
+#include "runtime/pipeline.h"
+#include "runtime/poses_sink.h"
+#include "runtime/profile.h"
+#include "tools/bench/bench_util.h"
+#include "tools/evaluation.h"
+
+namespace mavloc::bench {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct PipelineRun {
+  int threads = 0;
+  TimingCounters counters;
+  long long frames = 0;
+  double wall_s = 0;
+  long long by_status[8] = {};
+  std::string poses_path;
+};
+
+CameraInfo FlightCamera(const std::string& flight) {
+  FlightFolderSource source(flight);
+  if (!source.camera()) throw InputError(flight, "no camera.yaml in the flight folder");
+  return *source.camera();
+}
+
+}  // namespace
+
+int RunRuntime(const Args& args) {
+  const std::string db = args.Require("db");
+  const std::string flight = args.Require("flight");
+  const std::string dataset = args.Get("dataset");
+  std::string out_dir = args.Get("out");
+  const int repeats = static_cast<int>(args.Number("repeats", 1));
+  const int load_repeats = static_cast<int>(args.Number("load-repeats", 5));
+  RuntimeProfile profile;
+  if (args.Has("profile")) profile = RuntimeProfile::Load(args.Require("profile"));
+  if (args.Has("budget-ms")) profile.budget_ms = args.Number("budget-ms", profile.budget_ms);
+  const std::string why = profile.Check();
+  if (!why.empty()) throw InputError(args.Get("profile", "profile"), why);
+  const std::string flight_id = fs::path(flight).lexically_normal().filename().string() == ""
+                                    ? fs::path(flight).parent_path().filename().string()
+                                    : fs::path(flight).lexically_normal().filename().string();
+  const std::string scratch = out_dir.empty() ? fs::temp_directory_path().string() : out_dir;
+  fs::create_directories(scratch);
+
+  // ---- tile load, alternated with / without checksum ----
+  std::vector<double> load_verified_ms, load_unverified_ms;
+  for (int r = 0; r < 2 * load_repeats; ++r) {
+    TileOpenOptions o;
+    o.verify_checksum = (r % 2 == 0);
+    const auto t0 = std::chrono::steady_clock::now();
+    auto t = TileReader::Open(db, o);
+    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    (o.verify_checksum ? load_verified_ms : load_unverified_ms).push_back(ms);
+  }
+  const ProcessMemory memory_before_tile = ReadProcessMemory();
+  std::unique_ptr<TileReader> tile = TileReader::Open(db);
+  const CameraInfo camera = FlightCamera(flight);
+  const FeatureType feature_type = QueryFeatureTypeForTile(*tile);
+
+  // ---- pipeline runs: 1 and 2 threads alternated ----
+  std::vector<std::unique_ptr<PipelineRun>> runs;
+  PipelineRun* by_threads[3] = {nullptr, nullptr, nullptr};
+  for (int threads : {1, 2}) {
+    runs.push_back(std::make_unique<PipelineRun>());
+    runs.back()->threads = threads;
+    runs.back()->poses_path = (fs::path(scratch) / ("runtime_poses_" + std::to_string(threads) + "t.csv")).string();
+    by_threads[threads] = runs.back().get();
+  }
+  for (int rep = 0; rep < repeats; ++rep) {
+    for (int k = 0; k < 2; ++k) {
+      const int threads = (rep + k) % 2 == 0 ? 1 : 2;
+      PipelineRun& run = *by_threads[threads];
+      RuntimeProfile p = profile;
+      p.threads = threads;
+      FlightFolderSource source(flight);
+      Localizer localizer(*tile, camera, p);
+      FrontEnd front(camera, p, feature_type);
+      PosesSink sink(run.poses_path);
+      PipelineOptions po;
+      po.threads = threads;
+      po.ring_slots = p.ring_slots;
+      const PipelineStats stats = RunPipeline(source, front, localizer, sink, p, po, &run.counters);
+      sink.Close();
+      run.frames += stats.frames;
+      run.wall_s += stats.wall_s;
+      for (int s = 0; s < 8; ++s) run.by_status[s] += stats.by_status[s];
+      std::fprintf(stderr, "mavloc-bench runtime: run %d, %d thread(s): %lld frames in %.2f s\n", rep, threads,
+                   stats.frames, stats.wall_s);
+    }
+  }
+  const ProcessMemory memory_after_runs = ReadProcessMemory();
+
+  // ---- heap allocations per frame in steady state ----
+  long long capture_allocs = 0, front_allocs = 0, solve_allocs = 0;
+  int counted_frames = 0, solve_frames = 0;
+  {
+    RuntimeProfile p = profile;
+    p.threads = 1;
+    p.budget_ms = 0;  // the same work on every pass, whatever the machine's load
+    FlightFolderSource source(flight);
+    Localizer localizer(*tile, camera, p);
+    FrontEnd front(camera, p, feature_type);
+    Frame frame;
+    std::vector<std::unique_ptr<PreparedFrame>> prepared;
+    for (int i = 0;; ++i) {
+      StartCountingAllocations();
+      const FrameRead read = source.Next(&frame);
+      const long long a_capture = StopCountingAllocations();
+      if (read == FrameRead::kEnd) break;
+      prepared.push_back(std::make_unique<PreparedFrame>(p.max_keypoints));
+      StartCountingAllocations();
+      front.Prepare(read, frame, prepared.back().get());
+      const long long a_front = StopCountingAllocations();
+      if (i >= 2) {  // the first frames size the reused buffers
+        capture_allocs += a_capture;
+        front_allocs += a_front;
+        ++counted_frames;
+      }
+    }
+    PoseRecord record;
+    Localizer::PrepareRecord(&record);
+    StageTimes times;
+    localizer.ResetPrior();
+    for (const auto& f : prepared) localizer.Solve(*f, &record, &times);  // warm-up pass
+    localizer.ResetPrior();
+    StartCountingAllocations();
+    for (const auto& f : prepared) localizer.Solve(*f, &record, &times);
+    solve_allocs = StopCountingAllocations();
+    solve_frames = static_cast<int>(prepared.size());
+  }
+
+  // ---- tables ----
+  std::ostringstream text;
+  text << "### Runtime: mavloc-localize's pipeline on " << flight_id << "\n\n"
+       << Fmt("Tile: %zu cutouts, %zu features, %.1f MB. Profile: budget %s, max_keypoints %d, max_candidates %d; "
+              "%d run(s) per thread count, alternated.\n\n",
+              tile->num_cutouts(), tile->num_features(), tile->file_bytes() / 1e6,
+              profile.budget_ms > 0 ? Fmt("%.0f ms", profile.budget_ms).c_str() : "unlimited", profile.max_keypoints,
+              profile.max_candidates, repeats);
+  Table stages;
+  stages.header = {"stage", "1 thread median ms", "1 thread p99 ms", "2 threads median ms", "2 threads p99 ms"};
+  for (int s = 0; s < kStageCount; ++s) {
+    const auto a = by_threads[1]->counters.Summarise(static_cast<Stage>(s));
+    const auto b = by_threads[2]->counters.Summarise(static_cast<Stage>(s));
+    if (a.samples == 0 && b.samples == 0) continue;
+    stages.rows.push_back({StageName(static_cast<Stage>(s)), Fmt("%.2f", a.median_ms), Fmt("%.2f", a.p99_ms),
+                           Fmt("%.2f", b.median_ms), Fmt("%.2f", b.p99_ms)});
+  }
+  text << "Per-stage latency (wall time per frame; total = capture to row, including any wait in the ring)\n\n"
+       << stages.Markdown() << "\n";
+
+  Table throughput;
+  throughput.header = {"threads", "frames", "wall s", "frames/s", "ok", "statuses"};
+  for (int threads : {1, 2}) {
+    const PipelineRun& r = *by_threads[threads];
+    std::string statuses;
+    for (int s = 0; s < 8; ++s)
+      if (r.by_status[s] > 0)
+        statuses += (statuses.empty() ? "" : ", ") + std::string(ToString(static_cast<PoseStatus>(s))) + " " +
+                    std::to_string(r.by_status[s]);
+    throughput.rows.push_back({Fmt("%d", threads), Fmt("%lld", r.frames), Fmt("%.2f", r.wall_s),
+                               Fmt("%.2f", r.wall_s > 0 ? r.frames / r.wall_s : 0.0),
+                               Fmt("%lld", r.by_status[static_cast<int>(PoseStatus::kOk)]), statuses});
+  }
+  text << "Throughput\n\n" << throughput.Markdown() << "\n";
+
+  Table resources;
+  resources.header = {"quantity", "value"};
+  resources.rows.push_back({"tile load, checksum verified (median ms)", Fmt("%.2f", QuantileOf(load_verified_ms, 0.5))});
+  resources.rows.push_back(
+      {"tile load, structural checks only (median ms)", Fmt("%.2f", QuantileOf(load_unverified_ms, 0.5))});
+  resources.rows.push_back({"heap allocations per frame: capture (decode)",
+                            Fmt("%.1f", counted_frames ? double(capture_allocs) / counted_frames : 0.0)});
+  resources.rows.push_back({"heap allocations per frame: front end (undistort + features)",
+                            Fmt("%.1f", counted_frames ? double(front_allocs) / counted_frames : 0.0)});
+  resources.rows.push_back({"heap allocations per frame: solver (candidates to output)",
+                            Fmt("%.2f", solve_frames ? double(solve_allocs) / solve_frames : 0.0)});
+  resources.rows.push_back({"resident memory before the tile (VmRSS MB)", Fmt("%.1f", memory_before_tile.resident_mb)});
+  resources.rows.push_back({"peak resident memory after the runs (VmHWM MB)", Fmt("%.1f", memory_after_runs.peak_resident_mb)});
+  resources.rows.push_back({"tile file (MB, mapped)", Fmt("%.1f", tile->file_bytes() / 1e6)});
+  text << Fmt("Resources (tile load: %d opens each, alternated, warm page cache; allocations: steady state, %d frames "
+              "for capture and front end, %d for the solver, budget unlimited)\n\n",
+              load_repeats, counted_frames, solve_frames)
+       << resources.Markdown() << "\n";
+
+  if (!dataset.empty()) {
+    const std::string truth_path = dataset + "/groundtruth/flights/" + flight_id + ".csv";
+    const auto truth = ReadFrameTruth(truth_path);
+    Table accuracy;
+    accuracy.header = {"threads", "frames", "ok", "recall@(0.5 m, 5 deg)", "recall@(5 m, 10 deg)", "gross errors",
+                       "median pos err m", "median ms", "p99 ms"};
+    for (int threads : {1, 2}) {
+      const PipelineRun& r = *by_threads[threads];
+      const FlightMetrics m = EvaluateFlight(truth, ReadPoses(r.poses_path), r.poses_path);
+      accuracy.rows.push_back({Fmt("%d", threads), Fmt("%d", m.frames), Fmt("%d", m.ok),
+                               Fmt("%.1f%%", 100 * m.recall[1]), Fmt("%.1f%%", 100 * m.recall[3]),
+                               Fmt("%.1f%%", 100 * m.gross_error_rate),
+                               m.ok ? Fmt("%.3f", m.median_position_m) : std::string("-"), Fmt("%.1f", m.median_ms),
+                               Fmt("%.1f", m.p99_ms)});
+    }
+    text << "Accuracy (DATASET.md section 4, last run of each; gross errors: share of ok frames > 5 m or > 10 deg)\n\n"
+         << accuracy.Markdown() << "\n";
+  }
+  Publish(out_dir, "runtime", text.str());
+  return 0;
+}
+
+}  // namespace mavloc::bench

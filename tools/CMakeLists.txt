@@ -10,3 +10,8 @@ else()
   target_link_libraries(mavloc_tools INTERFACE mavloc_builder mavloc_runtime mavloc_common)
 endif()
 mavloc_add_programs(tools mavloc_tools)
+
+# The benchmark program (tools/bench/), opt-in.
+if(MAVLOC_BENCHMARKS)
+  add_subdirectory(bench)
+endif()

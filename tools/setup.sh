@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # Installs the Debian packages mavloc needs (only the missing ones; quiet when
 # all are there) and builds the project into build/.
-#   tools/setup.sh [--no-build] [extra cmake -D options...]
+#   tools/setup.sh [--bench] [--no-build] [extra cmake -D options...]
+# --bench also installs the benchmark peers (OpenGV, COLMAP) for mavloc-bench
+# and tools/bench.sh; the default install (CI) does not need them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+BENCH_PEERS=0
+if [ "${1:-}" = "--bench" ]; then BENCH_PEERS=1; shift; fi
 
 PACKAGES=(
   build-essential cmake pkg-config
@@ -11,6 +15,7 @@ PACKAGES=(
   libflatbuffers-dev flatbuffers-compiler libgeographiclib-dev
   openimageio-tools libproj-dev proj-bin proj-data libv4l-dev libgtest-dev libbenchmark-dev
 )
+if [ "$BENCH_PEERS" = 1 ]; then PACKAGES+=(libopengv-dev colmap); fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -18,6 +18,17 @@ inline double SmoothStep(double e0, double e1, double x) {
   return t * t * (3 - 2 * t);
 }
 
+// Share of the interval [x - w/2, x + w/2] (cell units) that lies in the
+// bands [k, k + band) of a unit-period pattern: the exact box filter of a
+// pixel footprint w over mortar joints and slats. Point sampling them
+// instead aliases into moire wherever a joint is thinner than a pixel, which
+// a real camera (whose pixels integrate light) never shows.
+double BandCoverage(double x, double w, double band) {
+  auto integral = [band](double v) { return std::floor(v) * band + std::min(Frac(v), band); };
+  if (w < 1e-9) return Frac(x) < band ? 1.0 : 0.0;
+  return Clamp01((integral(x + w / 2) - integral(x - w / 2)) / w);
+}
+
 // Shop-sign colours: set A and set B differ for most shops (changed signs).
 Vec3 SignColour(uint64_t h) {
   static const double c[][3] = {{0.75, 0.10, 0.08}, {0.08, 0.22, 0.55}, {0.10, 0.45, 0.20}, {0.90, 0.75, 0.10},
@@ -309,29 +320,29 @@ Vec3 Shader::ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec
       case FacadeMaterial::kStone: {
         const double course = 0.46;
         const int64_t row = static_cast<int64_t>(std::floor(tv / course));
-        const double fv = tv / course - row;
         const double bl = 1.15;
         const double uu = su / bl + 0.47 * (row % 3);
         const int64_t col = static_cast<int64_t>(std::floor(uu));
-        const double fu = uu - col;
-        double v = 0.86 + 0.26 * CellHash(row, col, seed) + 0.08 * fine;
-        if (fv < 0.04 || fu < 0.025) v *= 0.7 + 0.25 * SmoothStep(0.03, 0.12, footprint);
+        const double cell_blur = SmoothStep(0.25, 1.0, footprint / course);
+        double v = 0.86 + 0.26 * (CellHash(row, col, seed) * (1 - cell_blur) + 0.5 * cell_blur) + 0.08 * fine;
+        const double joint = 1 - (1 - BandCoverage(tv / course, footprint / course, 0.04)) *
+                                     (1 - BandCoverage(uu, footprint / bl, 0.025));
+        v *= 1 - 0.3 * joint;
         return b.wall_rgb * v;
       }
       case FacadeMaterial::kBrick: {
         const double bh = 0.075, bw = 0.25;
         const int64_t row = static_cast<int64_t>(std::floor(tv / bh));
-        const double fv = tv / bh - row;
         const double uu = su / bw + 0.5 * (row & 1);
         const int64_t col = static_cast<int64_t>(std::floor(uu));
-        const double fu = uu - col;
-        // Where a pixel spans several bricks, show their mean (mortar included).
-        const double blur = SmoothStep(0.025, 0.09, footprint);
+        // Box-filtered over the pixel footprint: mortar coverage exactly,
+        // brick-to-brick variation fading to its mean as a pixel spans bricks.
         const Vec3 mortar(0.62, 0.60, 0.56);
-        const Vec3 mean = b.wall_rgb * 0.97 * 0.8 + mortar * 0.2;
-        const Vec3 detail = (fv < 0.16 || fu < 0.05) ? Vec3(mortar * (0.9 + 0.1 * fine))
-                                                      : Vec3(b.wall_rgb * (0.8 + 0.35 * CellHash(row, col, seed)));
-        return Mix(detail, mean, blur);
+        const double joint = 1 - (1 - BandCoverage(tv / bh, footprint / bh, 0.16)) *
+                                     (1 - BandCoverage(uu, footprint / bw, 0.05));
+        const double cell_blur = SmoothStep(0.3, 1.2, footprint / bh);
+        const double cell = 0.8 + 0.35 * (CellHash(row, col, seed) * (1 - cell_blur) + 0.5 * cell_blur);
+        return Mix(Vec3(b.wall_rgb * cell), Vec3(mortar * (0.9 + 0.1 * fine)), joint);
       }
       case FacadeMaterial::kPlaster:
       default: {
@@ -423,11 +434,11 @@ Vec3 Shader::ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec
     if (b.stone_base) {
       const double course = 0.5;
       const int64_t row = static_cast<int64_t>(std::floor(t / course));
-      const double fv = t / course - row;
       const double uu = sm / 1.4 + 0.5 * (row & 1);
-      const double fu = Frac(uu);
       double v = 0.9 + 0.15 * CellHash(row, static_cast<int64_t>(std::floor(uu)), seed + 5);
-      if (fv < 0.08 || fu < 0.04) v *= 0.65;  // rusticated joints
+      const double joint = 1 - (1 - BandCoverage(t / course, footprint / course, 0.08)) *
+                                   (1 - BandCoverage(uu, footprint / 1.4, 0.04));
+      v *= 1 - 0.35 * joint;  // rusticated joints
       return Lit(Vec3(0.66, 0.63, 0.57) * v, p, n, ao, true);
     }
     return Lit(base_material(sm, t), p, n, ao, true);
@@ -451,7 +462,7 @@ Vec3 Shader::ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec
       if (std::abs(sc) < hw + 0.18 && tf > lo - 0.16 && tf <= lo - 0.04)
         return Lit(Vec3(0.72, 0.70, 0.66) * (0.9 + 0.1 * fine), p, n, 1.0, true);
       if (b.shutters && std::abs(sc) >= hw + 0.12 && std::abs(sc) < hw * 2 + 0.12 && tf > lo && tf < hi) {
-        const double slat = Frac((tf - lo) / 0.06) < 0.35 ? 0.75 : 1.0;
+        const double slat = 1.0 - 0.25 * BandCoverage((tf - lo) / 0.06, footprint / 0.06, 0.35);
         return Lit(b.shutter_rgb * slat, p, n, 1.0, true);
       }
     }

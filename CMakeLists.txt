@@ -19,6 +19,12 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+# ccache, where installed, lets several build trees of one checkout share
+# compiled objects (developer machines; CI builds once and does not need it).
+find_program(MAVLOC_CCACHE ccache)
+if(MAVLOC_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${MAVLOC_CCACHE})
+endif()
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wno-deprecated-enum-enum-conversion
                     -Wno-deprecated-anon-enum-enum-conversion)

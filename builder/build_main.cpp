@@ -25,6 +25,12 @@ const char* kUsage =
     "  --no-refine            keep the geotag poses (no refinement against the model)\n"
     "  --max-features N       per cutout, default 2000\n"
     "  --features orb|akaze   descriptor (must match the runtime's), default orb\n"
+    "  --no-air-views         no views re-projected to drone viewpoints (builder/air_views.h)\n"
+    "  --air-heights LIST     air view heights above the panorama, metres, default 3.5,8.5\n"
+    "  --air-yaws LIST        air view yaws, degrees, default 0,60,90,120,180,240,270,300\n"
+    "  --air-max-features N   per air view, default 1500\n"
+    "  --air-standoff M       air views stand this far from the facade they look at, default 10\n"
+    "  --air-pitch DEG        air view pitch (negative: down), default -6\n"
     "  --quiet                no progress output\n"
     "Exit status: 0 built (panoramas that failed are reported and left out), 1 the dataset is\n"
     "invalid or nothing usable remains, 2 bad command line.\n";
@@ -90,6 +96,26 @@ int main(int argc, char** argv) {
       if (!value(&v) || !ParseDouble(v, &options.geotags.camera_height_m)) return Usage("--camera-height needs metres");
     } else if (a == "--threads") {
       if (!value(&v) || !ParseInt(v, &options.threads)) return Usage("--threads needs a count");
+    } else if (a == "--no-air-views") {
+      options.air_views.enabled = false;
+    } else if (a == "--air-heights" || a == "--air-yaws") {
+      if (!value(&v)) return Usage(a + " needs a list");
+      std::vector<double>& list = a == "--air-heights" ? options.air_views.heights_m : options.air_views.yaws_deg;
+      list.clear();
+      std::stringstream ss(v);
+      std::string item;
+      while (std::getline(ss, item, ',')) {
+        double x;
+        if (!ParseDouble(item, &x)) return Usage("bad value '" + item + "' in " + a);
+        list.push_back(x);
+      }
+    } else if (a == "--air-standoff") {
+      if (!value(&v) || !ParseDouble(v, &options.air_views.standoff_m)) return Usage("--air-standoff needs metres");
+    } else if (a == "--air-pitch") {
+      if (!value(&v) || !ParseDouble(v, &options.air_views.pitch_deg)) return Usage("--air-pitch needs degrees");
+    } else if (a == "--air-max-features") {
+      if (!value(&v) || !ParseInt(v, &options.max_features_per_air_view))
+        return Usage("--air-max-features needs a count");
     } else if (a == "--no-refine") {
       options.refine = false;
     } else if (a == "--max-features") {

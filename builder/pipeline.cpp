@@ -18,6 +18,7 @@
 
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "builder/mesh.h"
 #include "builder/raycaster.h"
@@ -42,8 +43,9 @@ constexpr const char* kPoseVersion = "pose 3";
 constexpr const char* kCutoutVersion = "cutouts 1";
 constexpr const char* kCoordVersion = "coordmaps 2";
 constexpr const char* kFeatureVersion = "features 2";
+constexpr const char* kAirViewVersion = "airviews 1";
 constexpr const char* kIndexVersion = "index 1";
-constexpr const char* kTileVersion = "tile 1";
+constexpr const char* kTileVersion = "tile 2";  // 2: Cutout.kind
 constexpr const char* kBuilderVersion = "mavloc-build 0.1";
 
 using Clock = std::chrono::steady_clock;
@@ -168,7 +170,7 @@ struct Pano {
   bool ok = true;
   std::string error;
   std::string stitched_path;
-  std::string stitch_hash, pose_hash, cutout_hash, coord_hash, feature_hash;
+  std::string stitch_hash, pose_hash, cutout_hash, coord_hash, feature_hash, air_hash;
   Pose geotag_pose, final_pose;
   bool refined = false;
   double score_before = 0, score_after = 0;
@@ -311,6 +313,10 @@ std::string BuildOptions::Check() const {
   if (!why.empty()) return why;
   why = global_index.Check();
   if (!why.empty()) return why;
+  why = air_views.Check();
+  if (!why.empty()) return "air views: " + why;
+  if (max_features_per_air_view < 1 || max_features_per_air_view > 65535)
+    return "max_features_per_air_view must be in 1..65535";
   if (threads < 1 || threads > 256) return "threads must be in 1..256";
   return "";
 }
@@ -321,6 +327,7 @@ std::string BuildOptions::Text() const {
     << " refine=" << refine << " max_range_m=" << coordinate_maps.max_range_m << " features={"
     << FeatureOptionsText(features) << "} index={b=" << global_index.branching << " L=" << global_index.levels
     << " seed=" << global_index.seed << "}";
+  if (air_views.enabled) t << " air_views={" << air_views.Text() << " max_features=" << max_features_per_air_view << "}";
   return t.str();
 }
 
@@ -335,7 +342,7 @@ BuildReport RunBuild(const BuildOptions& options) {
   Progress progress(options.progress, options.progress_stream);
   const std::string work = options.work_dir.empty() ? options.out_path + ".work" : options.work_dir;
   report.work_dir = work;
-  for (const char* d : {"stitch", "pose", "cutouts", "coordmaps", "features", "index"})
+  for (const char* d : {"stitch", "pose", "cutouts", "coordmaps", "features", "airviews", "index"})
     fs::create_directories(fs::path(work) / d);
   const int saved_cv_threads = cv::getNumThreads();
   cv::setNumThreads(1);  // our workers are the parallelism; OpenCV's pool would oversubscribe 2 cores
@@ -683,6 +690,80 @@ BuildReport RunBuild(const BuildOptions& options) {
   });
   stage_end("features", t0);
 
+  // ---- air views ----------------------------------------------------------------
+  // The database features that bridge the air-ground gap (builder/air_views.h):
+  // the same extractor on the panorama re-projected to drone viewpoints.
+  DatabaseFeatureOptions air_feature_options = options.features;
+  air_feature_options.views.tilts.clear();
+  air_feature_options.views.include_original = true;
+  air_feature_options.views.max_keypoints_per_view = options.max_features_per_air_view;
+  air_feature_options.max_features_per_cutout = options.max_features_per_air_view;
+  const std::string air_text = options.air_views.Text() + " " + FeatureOptionsText(air_feature_options);
+  auto air_views_of = [&](const Pano& p) {
+    model.Ensure();
+    return PlanAirViews(p.geotag.pano_id, p.final_pose, *model.caster, options.air_views);
+  };
+  t0 = stage_begin("airviews");
+  finished = 0;
+  if (options.air_views.enabled) {
+    ParallelFor(n, options.threads, [&](int i) {
+      Pano& p = panos[static_cast<size_t>(i)];
+      if (!p.ok) return;
+      try {
+        p.air_hash = Hasher()
+                         .Add("v", kAirViewVersion)
+                         .Add("image", p.stitch_hash)
+                         .Add("pose", p.pose_hash)
+                         .Add("model", model_hash)
+                         .Add("origin", FormatDouble(origin.x()) + " " + FormatDouble(origin.y()) + " " +
+                                            FormatDouble(origin.z()))
+                         .Add("options", air_text)
+                         .Hex();
+        const std::string file = (fs::path(work) / "airviews" / (p.geotag.pano_id + ".bin")).string();
+        const std::string stamp = (fs::path(work) / "airviews" / (p.geotag.pano_id + ".stamp")).string();
+        if (StampMatches(stamp, p.air_hash, {file})) {
+          count("airviews", 0, 1, 0);
+          item_line("airviews", p, "cached");
+          return;
+        }
+        const auto t = Clock::now();
+        const std::vector<AirView> views = air_views_of(p);
+        const cv::Mat pano = cv::imread(p.stitched_path, cv::IMREAD_COLOR);
+        if (pano.empty()) throw InputError(p.stitched_path, "cannot read the stitched panorama");
+        const std::vector<SimulatedView> plain = PlanAffineViews(views.empty() ? 1 : views[0].camera.width,
+                                                                 views.empty() ? 1 : views[0].camera.height,
+                                                                 air_feature_options.views);
+        const fs::path image_dir = fs::path(work) / "airviews" / p.geotag.pano_id;
+        fs::create_directories(image_dir);
+        std::vector<CutoutFeatures> all;
+        size_t kept = 0;
+        double seen = 0;
+        for (const AirView& v : views) {
+          cv::Mat image, gray;
+          CoordinateMap map;
+          seen += RenderAirView(pano, p.final_pose, *model.caster, &model.cadastral, v, origin, options.air_views,
+                                &image, &map) / static_cast<double>(views.size());
+          // For inspection only (JPEG: 16 views per panorama add up).
+          const std::string jpg = (image_dir / (v.id + ".jpg")).string();
+          if (!cv::imwrite(jpg + ".tmp.jpg", image, {cv::IMWRITE_JPEG_QUALITY, 90}))
+            throw InputError(jpg, "cannot write the air view");
+          fs::rename(jpg + ".tmp.jpg", jpg);
+          cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
+          all.push_back(ExtractDatabaseFeatures(gray, map, *model.caster, plain, air_feature_options, &model.cadastral));
+          kept += all.back().size();
+        }
+        WriteCutoutFeatures(file, all);
+        WriteStamp(stamp, p.air_hash);
+        count("airviews", 1, 0, 0);
+        item_line("airviews", p, std::to_string(views.size()) + " views, " + Fmt("%.0f%% seen, ", 100 * seen) +
+                                     std::to_string(kept) + " features" + Fmt(" %.2f s", SecondsSince(t)));
+      } catch (const std::exception& e) {
+        fail("airviews", p, e.what());
+      }
+    });
+  }
+  stage_end("airviews", t0);
+
   for (const Pano& p : panos)
     if (!p.ok) report.failed_panoramas.emplace_back(p.geotag.pano_id, p.error);
   report.panoramas_built = static_cast<int>(std::count_if(panos.begin(), panos.end(), [](const Pano& p) { return p.ok; }));
@@ -697,6 +778,15 @@ BuildReport RunBuild(const BuildOptions& options) {
   content.descriptor_type = TileDescriptorType(options.features.features.type);
   content.descriptor_bytes = kDescriptorStrideBytes;
   std::vector<std::vector<CutoutFeatures>> features_of(panos.size());
+  auto append_features = [&](const CutoutFeatures& f) {
+    content.keypoints.insert(content.keypoints.end(), f.keypoints.begin(), f.keypoints.end());
+    content.descriptors.insert(content.descriptors.end(), f.descriptors.begin(), f.descriptors.end());
+    for (const Vec3& w : f.points_world) {
+      const Vec3 rel = w - origin;
+      content.points3d.push_back(TilePoint3f{static_cast<float>(rel.x()), static_cast<float>(rel.y()),
+                                             static_cast<float>(rel.z())});
+    }
+  };
   Hasher tile_hash;
   tile_hash.Add("v", kTileVersion).Add("crs", content.crs).Add("options", options.Text());
   for (size_t i = 0; i < panos.size(); ++i) {
@@ -736,12 +826,34 @@ BuildReport RunBuild(const BuildOptions& options) {
       c.feature_begin = static_cast<uint32_t>(content.keypoints.size());
       c.feature_count = static_cast<uint32_t>(f.size());
       content.cutouts.push_back(c);
-      content.keypoints.insert(content.keypoints.end(), f.keypoints.begin(), f.keypoints.end());
-      content.descriptors.insert(content.descriptors.end(), f.descriptors.begin(), f.descriptors.end());
-      for (const Vec3& w : f.points_world) {
-        const Vec3 rel = w - origin;
-        content.points3d.push_back(TilePoint3f{static_cast<float>(rel.x()), static_cast<float>(rel.y()),
-                                               static_cast<float>(rel.z())});
+      append_features(f);
+    }
+    if (options.air_views.enabled) {
+      const std::string file = (fs::path(work) / "airviews" / (p.geotag.pano_id + ".bin")).string();
+      const std::vector<CutoutFeatures> air = ReadCutoutFeatures(file);
+      const std::vector<AirView> views = air_views_of(p);
+      if (air.size() != views.size()) throw InputError(file, "air view count differs");
+      tile_hash.Add("air", p.air_hash);
+      for (size_t k = 0; k < views.size(); ++k) {
+        const AirView& v = views[k];
+        TileContentCutout c;
+        c.id = v.id;
+        c.panorama = pano_index;
+        c.yaw_deg = v.yaw_deg;
+        c.pitch_deg = v.pitch_deg;
+        c.hfov_deg = options.air_views.hfov_deg;
+        c.width = static_cast<uint32_t>(v.camera.width);
+        c.height = static_cast<uint32_t>(v.camera.height);
+        c.fx = v.camera.fx;
+        c.fy = v.camera.fy;
+        c.cx = v.camera.cx;
+        c.cy = v.camera.cy;
+        c.world_from_cam = v.world_from_cam;
+        c.feature_begin = static_cast<uint32_t>(content.keypoints.size());
+        c.feature_count = static_cast<uint32_t>(air[k].size());
+        c.kind = fb::CutoutKind::AirView;
+        content.cutouts.push_back(c);
+        append_features(air[k]);
       }
     }
   }
@@ -757,7 +869,7 @@ BuildReport RunBuild(const BuildOptions& options) {
         .Add("iterations", options.global_index.iterations)
         .Add("seed", std::to_string(options.global_index.seed));
     for (size_t i = 0; i < panos.size(); ++i)
-      if (panos[i].ok) h.Add("features", panos[i].feature_hash);
+      if (panos[i].ok) h.Add("features", panos[i].feature_hash).Add("air", panos[i].air_hash);
     const std::string hash = h.Hex();
     tile_hash.Add("index", hash);
     const std::string file = (fs::path(work) / "index" / "global_index.bin").string();

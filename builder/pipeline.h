@@ -8,6 +8,7 @@
 //   cutouts    perspective cutouts (builder/cutouts.h), PNG
 //   coordmaps  per-pixel E, N, U, depth by ray casting (builder/coordinate_map.h), EXR
 //   features   simulated views + features with valid 3D points (builder/database_features.h)
+//   airviews   the panorama re-projected to where drones fly, + features (builder/air_views.h)
 //   index      vocabulary tree + inverted file (builder/global_index.h)
 //   tile       the .mavdb (builder/tile_writer.h)
 //
@@ -34,6 +35,7 @@
 #include <string>
 #include <vector>
 
+#include "builder/air_views.h"
 #include "builder/coordinate_map.h"
 #include "builder/cutouts.h"
 #include "builder/database_features.h"
@@ -53,6 +55,8 @@ struct BuildOptions {
   RefineOptions refine_options;
   CoordinateMapOptions coordinate_maps;
   DatabaseFeatureOptions features;
+  AirViewOptions air_views;
+  int max_features_per_air_view = 1500;  // strongest kept per air view
   GlobalIndexOptions global_index;
   int threads = 2;                      // workers for the per-panorama stages
   bool progress = true;                 // per-stage progress on the progress stream

@@ -238,7 +238,7 @@ void WriteTile(const std::string& path, const TileContent& c, const TileWriteOpt
     const fb::Quatd q = QuatOf(k.world_from_cam.world_from_cam);
     const fb::Vec3d pos = RelVec(k.world_from_cam.position, c.origin);
     cuts.push_back(fb::CreateCutout(fbb, id, k.panorama, k.yaw_deg, k.pitch_deg, k.hfov_deg, k.width, k.height, k.fx,
-                                    k.fy, k.cx, k.cy, &q, &pos, k.feature_begin, k.feature_count));
+                                    k.fy, k.cx, k.cy, &q, &pos, k.feature_begin, k.feature_count, k.kind));
   }
   const auto cutouts = fbb.CreateVector(cuts);
 

@@ -37,6 +37,7 @@ struct TileContentCutout {
   Pose world_from_cam;         // absolute camera centre
   uint32_t feature_begin = 0;  // range in the TileContent feature arrays
   uint32_t feature_count = 0;
+  fb::CutoutKind kind = fb::CutoutKind::PanoramaCutout;
 };
 
 // Vocabulary tree + inverted file (schemas/tile.fbs, table GlobalIndex).

@@ -334,11 +334,21 @@ TileCutoutView TileReader::cutout(size_t index) const {
   v.world_from_cam = PoseOf(c->position(), c->world_from_cam(), origin_);
   v.feature_begin = c->feature_begin();
   v.feature_count = c->feature_count();
+  v.air_view = c->kind() == fb::CutoutKind::AirView;
   return v;
 }
 
 Vec3 TileReader::cutout_position_rel(size_t index) const {
   const fb::Vec3d* p = root_->cutouts()->Get(static_cast<flatbuffers::uoffset_t>(index))->position();
+  return Vec3(p->x(), p->y(), p->z());
+}
+
+uint32_t TileReader::cutout_panorama(size_t index) const {
+  return root_->cutouts()->Get(static_cast<flatbuffers::uoffset_t>(index))->panorama();
+}
+
+Vec3 TileReader::panorama_position_rel(size_t index) const {
+  const fb::Vec3d* p = root_->panoramas()->Get(static_cast<flatbuffers::uoffset_t>(index))->position();
   return Vec3(p->x(), p->y(), p->z());
 }
 

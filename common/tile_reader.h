@@ -51,6 +51,7 @@ struct TileCutoutView {
   double fx = 0, fy = 0, cx = 0, cy = 0;
   Pose world_from_cam;  // absolute camera position
   uint32_t feature_begin = 0, feature_count = 0;
+  bool air_view = false;  // builder/air_views.h: a virtual drone view, not a panorama cutout
 };
 
 struct TileStageTiming {
@@ -91,6 +92,10 @@ class TileReader {
   TileCutoutView cutout(size_t index) const;
   // Camera centre of a cutout relative to the origin, without building a Pose.
   Vec3 cutout_position_rel(size_t index) const;
+  // Index of the panorama a cutout was made from.
+  uint32_t cutout_panorama(size_t index) const;
+  // Panorama centre relative to the origin, without building a Pose.
+  Vec3 panorama_position_rel(size_t index) const;
 
   // ---- features (all cutouts, cutout after cutout) ----------------------------
   size_t num_features() const { return keypoints_.size(); }

@@ -257,11 +257,14 @@ Localizer::~Localizer() = default;
 void Localizer::PrepareRecord(PoseRecord* record) { record->cutout.reserve(256); }
 
 namespace {
+constexpr double kUnknown = std::numeric_limits<double>::quiet_NaN();
+
 // Horizontal yaw (deg, clockwise from grid North) of a direction.
 double YawOfDirectionDeg(const Vec3& d) { return RadToDeg(std::atan2(d.x(), d.y())); }
 }  // namespace
 
-int Localizer::CandidatesNear(double e, double n, double radius_m, double heading_deg) {
+int Localizer::CandidatesNear(double e, double n, double radius_m, double heading_deg, double height_u_m,
+                              double height_agl_m) {
   const size_t total = tile_.CutoutsWithin(e, n, radius_m, near_.data(), near_.size());
   const size_t count = std::min(total, near_.size());
   const Vec3 origin = tile_.origin();
@@ -269,13 +272,25 @@ int Localizer::CandidatesNear(double e, double n, double radius_m, double headin
   for (size_t i = 0; i < count; ++i) {
     const uint32_t c = near_[i];
     if (tile_.cutout_keypoints(c).empty()) continue;
-    if (std::isfinite(heading_deg) && profile_.candidate_max_heading_diff_deg < 180) {
+    double heading_diff = 0;
+    if (std::isfinite(heading_deg)) {
       const double cutout_yaw = YawOfDirectionDeg(tile_.cutout(c).world_from_cam.world_from_cam.col(2));
-      if (std::abs(WrapDeg180(cutout_yaw - heading_deg)) > profile_.candidate_max_heading_diff_deg) continue;
+      heading_diff = std::abs(WrapDeg180(cutout_yaw - heading_deg));
+      if (heading_diff > profile_.candidate_max_heading_diff_deg) continue;
     }
     const Vec3 p = tile_.cutout_position_rel(c);
+    double height_diff = 0;
+    if (std::isfinite(height_u_m)) {
+      height_diff = p.z() + origin.z() - height_u_m;
+    } else if (std::isfinite(height_agl_m)) {
+      const double ground_u = tile_.panorama_position_rel(tile_.cutout_panorama(c)).z() + origin.z() -
+                              profile_.pano_height_above_ground_m;
+      height_diff = p.z() + origin.z() - ground_u - height_agl_m;
+    }
     const double de = p.x() + origin.x() - e, dn = p.y() + origin.y() - n;
-    ranked_[ranked++] = {de * de + dn * dn, c};
+    const double key = std::sqrt(de * de + dn * dn) + profile_.candidate_heading_weight_m_per_deg * heading_diff +
+                       profile_.candidate_height_weight * std::abs(height_diff);
+    ranked_[ranked++] = {key, c};
   }
   const size_t keep = std::min(ranked, candidates_.size());
   // Nearest first; ties by cutout index, so the order never depends on the grid.
@@ -358,7 +373,7 @@ int Localizer::SelectCandidates(const PreparedFrame& frame, Deadline deadline) {
   // 1. The last pose, if recent.
   if (has_prior_ && std::abs(frame.t_s - prior_t_s_) <= profile_.prior_max_age_s) {
     const int n = CandidatesNear(prior_position_.x(), prior_position_.y(), profile_.candidate_radius_m,
-                                 prior_heading_deg_);
+                                 prior_heading_deg_, prior_position_.z(), kUnknown);
     if (n > 0) {
       info_.prior = PriorKind::kLastPose;
       return n;
@@ -370,10 +385,13 @@ int Localizer::SelectCandidates(const PreparedFrame& frame, Deadline deadline) {
     if (w.allFinite()) {
       const double heading = frame.mag_yaw_deg ? WrapDeg180(*frame.mag_yaw_deg + mount_yaw_offset_deg_)
                                                : std::numeric_limits<double>::quiet_NaN();
-      int n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, heading);
+      // GPS heights are off by 10 m and more in urban canyons: the sonar's
+      // height above ground, if any, ranks the candidates instead.
+      const double agl = frame.agl_m.value_or(kUnknown);
+      int n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, heading, kUnknown, agl);
       // A wrong magnetometer must not leave the frame without candidates.
       if (n == 0 && std::isfinite(heading))
-        n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, std::numeric_limits<double>::quiet_NaN());
+        n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, kUnknown, kUnknown, agl);
       if (n > 0) {
         info_.prior = PriorKind::kGps;
         return n;

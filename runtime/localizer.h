@@ -140,7 +140,10 @@ class Localizer {
   int SelectCandidates(const PreparedFrame& frame, Deadline deadline);
   // heading_deg: yaw of the drone camera's optical axis (NaN: unknown);
   // cutouts looking more than candidate_max_heading_diff_deg away are skipped.
-  int CandidatesNear(double e, double n, double radius_m, double heading_deg);
+  // Ranked by distance plus heading and height penalties (profile.h); the
+  // height is absolute (height_u_m) or above ground (height_agl_m), NaN: unknown.
+  int CandidatesNear(double e, double n, double radius_m, double heading_deg, double height_u_m,
+                     double height_agl_m);
   int CandidatesGlobal(const PreparedFrame& frame, Deadline deadline);
   int WordOf(const uint8_t* descriptor) const;
 

@@ -26,6 +26,8 @@ void VisitFields(P& p, F&& f) {
   f("candidate_radius_m", p.candidate_radius_m);
   f("max_candidates", p.max_candidates);
   f("candidate_max_heading_diff_deg", p.candidate_max_heading_diff_deg);
+  f("candidate_heading_weight_m_per_deg", p.candidate_heading_weight_m_per_deg);
+  f("candidate_height_weight", p.candidate_height_weight);
   f("prior_max_age_s", p.prior_max_age_s);
   f("global_candidates", p.global_candidates);
   f("max_db_features_per_cutout", p.max_db_features_per_cutout);
@@ -56,6 +58,17 @@ void VisitFields(P& p, F&& f) {
   f("min_height_above_ground_m", p.min_height_above_ground_m);
   f("max_height_above_ground_m", p.max_height_above_ground_m);
   f("max_mag_yaw_diff_deg", p.max_mag_yaw_diff_deg);
+  f("tracking", p.tracking);
+  f("vo_max_ransac_iterations", p.vo_max_ransac_iterations);
+  f("vo_max_error_px", p.vo_max_error_px);
+  f("vo_min_inliers", p.vo_min_inliers);
+  f("tracker_gate_chi2", p.tracker_gate_chi2);
+  f("tracker_max_rejected_streak", p.tracker_max_rejected_streak);
+  f("tracker_max_gap_s", p.tracker_max_gap_s);
+  f("tracker_max_position_sigma_m", p.tracker_max_position_sigma_m);
+  f("tracker_init_min_baseline_m", p.tracker_init_min_baseline_m);
+  f("tracker_mag_noise_deg", p.tracker_mag_noise_deg);
+  f("tracker_mag_bias_sigma_deg", p.tracker_mag_bias_sigma_deg);
 }
 
 std::string Reason(const char* field, const std::string& what) { return std::string(field) + " " + what; }
@@ -137,6 +150,10 @@ std::string RuntimeProfile::Check() const {
   if (max_candidates < 1 || max_candidates > 256) return Reason("max_candidates", "must be in [1, 256]");
   if (!(candidate_max_heading_diff_deg > 0 && candidate_max_heading_diff_deg <= 180))
     return Reason("candidate_max_heading_diff_deg", "must be in (0, 180]");
+  if (!finite_ge(candidate_heading_weight_m_per_deg, 0) || candidate_heading_weight_m_per_deg > 10)
+    return Reason("candidate_heading_weight_m_per_deg", "must be in [0, 10]");
+  if (!finite_ge(candidate_height_weight, 0) || candidate_height_weight > 100)
+    return Reason("candidate_height_weight", "must be in [0, 100]");
   if (!finite_ge(prior_max_age_s, 0)) return Reason("prior_max_age_s", "must be >= 0");
   if (global_candidates < 1 || global_candidates > max_candidates)
     return Reason("global_candidates", "must be in [1, max_candidates]");
@@ -175,6 +192,18 @@ std::string RuntimeProfile::Check() const {
     return Reason("max_height_above_ground_m", "must be > min_height_above_ground_m");
   if (!(max_mag_yaw_diff_deg > 0 && max_mag_yaw_diff_deg <= 180))
     return Reason("max_mag_yaw_diff_deg", "must be in (0, 180]");
+  if (vo_max_ransac_iterations < 1) return Reason("vo_max_ransac_iterations", "must be >= 1");
+  if (!(vo_max_error_px > 0) || !std::isfinite(vo_max_error_px)) return Reason("vo_max_error_px", "must be > 0");
+  if (vo_min_inliers < 8) return Reason("vo_min_inliers", "must be >= 8");
+  if (!(tracker_gate_chi2 > 0) || !std::isfinite(tracker_gate_chi2)) return Reason("tracker_gate_chi2", "must be > 0");
+  if (tracker_max_rejected_streak < 1) return Reason("tracker_max_rejected_streak", "must be >= 1");
+  if (!(tracker_max_gap_s > 0)) return Reason("tracker_max_gap_s", "must be > 0");
+  if (!(tracker_max_position_sigma_m > 0)) return Reason("tracker_max_position_sigma_m", "must be > 0");
+  if (!(tracker_init_min_baseline_m > 0)) return Reason("tracker_init_min_baseline_m", "must be > 0");
+  if (!(tracker_mag_noise_deg > 0) || !std::isfinite(tracker_mag_noise_deg))
+    return Reason("tracker_mag_noise_deg", "must be > 0");
+  if (!(tracker_mag_bias_sigma_deg >= 0) || !std::isfinite(tracker_mag_bias_sigma_deg))
+    return Reason("tracker_mag_bias_sigma_deg", "must be >= 0");
   return {};
 }
 

@@ -32,6 +32,11 @@ struct RuntimeProfile {
   int max_candidates = 8;            // cutouts matched per frame (the seed used 8 neighbours)
   double candidate_max_heading_diff_deg = 90.0;  // skip cutouts looking farther away from the
                                                  // drone camera's heading (last pose or magnetometer); 180: off
+  // Ranking of the candidates: horizontal distance to the prior (m) plus
+  // these penalties, so that the views taken from where the drone is and
+  // looking where it looks come first (builder/air_views.h).
+  double candidate_heading_weight_m_per_deg = 0.15;  // 30 deg off counts as 4.5 m farther
+  double candidate_height_weight = 1.0;  // per metre of height difference (sonar height vs view height)
   double prior_max_age_s = 5.0;      // the last pose is a prior only this long
   int global_candidates = 8;         // cutouts taken from the global index without a prior
   int max_db_features_per_cutout = 32768;  // capacity per cutout (matcher, verification)
@@ -75,6 +80,19 @@ struct RuntimeProfile {
   double max_height_above_ground_m = 120.0;
   double max_mag_yaw_diff_deg = 45.0;      // a fix whose body yaw differs more from the frame's
                                            // magnetometer heading is implausible; 180: off
+
+  // ---- tracking (runtime/tracker.h, runtime/odometry.h) -------------------------
+  bool tracking = true;                  // VO + filter: a pose for every frame after initialisation
+  int vo_max_ransac_iterations = 200;    // five-point LO-RANSAC between consecutive frames
+  double vo_max_error_px = 1.5;          // Sampson inlier threshold
+  int vo_min_inliers = 15;               // fewer: no VO for the frame (constant-velocity prediction)
+  double tracker_gate_chi2 = 16.25;      // a fix is accepted inside this Mahalanobis distance^2 (4 dof, 3 sigma)
+  int tracker_max_rejected_streak = 4;   // this many rejected fixes in a row: track lost
+  double tracker_max_gap_s = 30.0;       // no accepted fix for this long: track lost
+  double tracker_max_position_sigma_m = 10.0;  // larger position 1-sigma: track lost
+  double tracker_init_min_baseline_m = 1.5;    // the two initialising fixes at least this far apart
+  double tracker_mag_noise_deg = 3.0;    // magnetometer white noise (its bias is estimated)
+  double tracker_mag_bias_sigma_deg = 6.0;  // prior sigma of the magnetometer bias
 
   // Empty if valid, else the reason (names the field).
   std::string Check() const;

@@ -103,6 +103,9 @@ BuildOptions FastOptions(const std::string& dataset, const std::string& out) {
   o.features.views.tilts = {2.0};
   o.features.views.longitude_step_deg = 90;
   o.features.views.max_keypoints_per_view = 300;
+  o.air_views.yaws_deg = {90, 270};  // two air views per panorama keep the tests fast
+  o.air_views.heights_m = {8.5};
+  o.max_features_per_air_view = 400;
   o.progress = false;
   o.threads = 2;
   return o;
@@ -439,6 +442,7 @@ TEST(CoordinateMap, BuiltMapsReprojectAndLieOnTheModel) {
   int checked = 0;
   for (size_t c = 0; c < tile->num_cutouts(); ++c) {
     const TileCutoutView cut = tile->cutout(c);
+    if (cut.air_view) continue;  // air views keep no coordinate map on disk (tested with the features)
     const std::string pano_id(tile->panorama(cut.panorama).id);
     const CoordinateMap map = ReadCoordinateMapExr(CoordinateMapPath(b.report.work_dir, pano_id, std::string(cut.id)));
     // The map was cast with the pose the tile stores for the cutout.
@@ -500,9 +504,32 @@ TEST(DatabaseFeatures, StoredFeaturesLieOnValidPointsOfTheModel) {
   auto tile = TileReader::Open(b.options.out_path);
   ASSERT_GT(tile->num_features(), 0u);
   double worst_px = 0, worst_surface_m = 0;
-  size_t checked = 0;
+  size_t checked = 0, checked_air = 0;
   for (size_t c = 0; c < tile->num_cutouts(); ++c) {
     const TileCutoutView cut = tile->cutout(c);
+    if (cut.air_view) {
+      // Air views: every stored point projects to its keypoint in the air
+      // view's own camera and lies on the model.
+      EXPECT_LE(cut.feature_count, static_cast<uint32_t>(b.options.max_features_per_air_view));
+      PinholeCamera cam;
+      cam.width = static_cast<int>(cut.width);
+      cam.height = static_cast<int>(cut.height);
+      cam.fx = cut.fx;
+      cam.fy = cut.fy;
+      cam.cx = cut.cx;
+      cam.cy = cut.cy;
+      const auto kps = tile->cutout_keypoints(c);
+      const auto pts = tile->cutout_points3d(c);
+      for (size_t i = 0; i < kps.size(); i += 5) {
+        const Vec3 p = tile->origin() + Vec3(pts[i].x, pts[i].y, pts[i].z);
+        Vec2 px;
+        ASSERT_TRUE(cam.Project(cut.world_from_cam.CamFromWorld(p), &px));
+        worst_px = std::max(worst_px, (px - Vec2(kps[i].x, kps[i].y)).norm());
+        if (checked_air % 8 == 0) worst_surface_m = std::max(worst_surface_m, DistanceToMesh(cadastral, p));
+        ++checked_air;
+      }
+      continue;
+    }
     EXPECT_LE(cut.feature_count, static_cast<uint32_t>(b.options.features.max_features_per_cutout));
     const std::string pano_id(tile->panorama(cut.panorama).id);
     const CoordinateMap map = ReadCoordinateMapExr(CoordinateMapPath(b.report.work_dir, pano_id, std::string(cut.id)));
@@ -522,6 +549,7 @@ TEST(DatabaseFeatures, StoredFeaturesLieOnValidPointsOfTheModel) {
     }
   }
   EXPECT_GT(checked, 100u);
+  EXPECT_GT(checked_air, 100u);
   EXPECT_LT(worst_px, 0.05);  // cast through the sub-pixel keypoint; float32 storage
   EXPECT_LT(worst_surface_m, 0.01);
 }
@@ -582,7 +610,9 @@ TEST(Pipeline, TileLoadsWithTheExpectedCounts) {
   EXPECT_EQ(b.report.panoramas_built, static_cast<int>(geotags.size()));
   auto tile = TileReader::Open(b.options.out_path);
   ASSERT_EQ(tile->num_panoramas(), geotags.size());
-  ASSERT_EQ(tile->num_cutouts(), geotags.size() * b.options.cutouts.yaws_deg.size());
+  const size_t air_per_pano = b.options.air_views.yaws_deg.size() * b.options.air_views.heights_m.size();
+  ASSERT_EQ(tile->num_cutouts(), geotags.size() * (b.options.cutouts.yaws_deg.size() + air_per_pano));
+  size_t air_views = 0;
   EXPECT_EQ(tile->num_features(), b.report.features);
   EXPECT_EQ(tile->descriptor_type(), fb::DescriptorType::OrbBinary);
   EXPECT_EQ(tile->descriptor_bytes(), static_cast<uint32_t>(kDescriptorStrideBytes));
@@ -596,8 +626,21 @@ TEST(Pipeline, TileLoadsWithTheExpectedCounts) {
     EXPECT_EQ(cut.feature_begin, sum);
     sum += cut.feature_count;
     EXPECT_EQ(cut.width, 640u);
-    // Cutout poses follow DATASET.md from the panorama pose.
     const TilePanoramaView pano = tile->panorama(cut.panorama);
+    if (cut.air_view) {
+      // Level, at one of the planned heights above its panorama, looking
+      // at the planned yaw relative to the panorama's forward.
+      ++air_views;
+      EXPECT_NEAR(cut.world_from_cam.world_from_cam.col(0).z(), 0, 1e-9) << cut.id;
+      const double up = cut.world_from_cam.position.z() - pano.world_from_pano.position.z();
+      EXPECT_NEAR(up, b.options.air_views.heights_m[0], 1e-6) << cut.id;
+      const Vec3 fwd = pano.world_from_pano.world_from_cam.col(1), axis = cut.world_from_cam.world_from_cam.col(2);
+      const double rel_yaw = RadToDeg(std::atan2(fwd.x() * axis.y() - fwd.y() * axis.x(), fwd.x() * axis.x() + fwd.y() * axis.y()));
+      EXPECT_NEAR(std::abs(rel_yaw), 90, 1e-6) << cut.id;  // yaws 90 and 270 in FastOptions
+      EXPECT_EQ(cut.yaw_deg == 90 ? -90 : 90, std::lround(rel_yaw)) << cut.id;  // clockwise yaw
+      continue;
+    }
+    // Cutout poses follow DATASET.md from the panorama pose.
     CutoutSpec s;
     s.yaw_deg = cut.yaw_deg;
     s.pitch_deg = cut.pitch_deg;
@@ -605,6 +648,7 @@ TEST(Pipeline, TileLoadsWithTheExpectedCounts) {
     EXPECT_LT((cut.world_from_cam.position - pano.world_from_pano.position).norm(), 1e-6);
   }
   EXPECT_EQ(sum, tile->num_features());
+  EXPECT_EQ(air_views, geotags.size() * air_per_pano);
   // Cutouts near the first panorama are found by the spatial grid.
   const Vec3 p0 = tile->panorama(0).world_from_pano.position;
   uint32_t near[64];
@@ -640,6 +684,7 @@ TEST(Pipeline, WorkDirectoryCacheRedoesOnlyWhatChanged) {
   EXPECT_EQ(changed.stages.at("cutouts").done, n);
   EXPECT_EQ(changed.stages.at("coordmaps").done, n);
   EXPECT_EQ(changed.stages.at("features").done, n);
+  EXPECT_EQ(changed.stages.at("airviews").cached, n);  // air views do not depend on the cutouts
   EXPECT_EQ(changed.stages.at("index").done, 1);
   EXPECT_EQ(changed.stages.at("tile").done, 1);
   auto tile = TileReader::Open(o.out_path);

@@ -18,6 +18,8 @@ fast_threshold: 12
 candidate_radius_m: 40.0
 max_candidates: 8
 candidate_max_heading_diff_deg: 90.0   # 180: heading not used
+candidate_heading_weight_m_per_deg: 0.15   # ranking: metres per degree of heading difference
+candidate_height_weight: 1.0               # ranking: metres per metre of height difference
 prior_max_age_s: 5.0
 global_candidates: 8
 max_db_features_per_cutout: 32768
@@ -56,3 +58,16 @@ pano_height_above_ground_m: 2.5
 min_height_above_ground_m: -1.0
 max_height_above_ground_m: 120.0
 max_mag_yaw_diff_deg: 45.0          # 180: the magnetometer is not used
+
+# ---- tracking (visual odometry + filter, docs/tracking.md) ----
+tracking: true
+vo_max_ransac_iterations: 200
+vo_max_error_px: 1.5
+vo_min_inliers: 15
+tracker_gate_chi2: 16.25            # 4 dof, 3 sigma
+tracker_max_rejected_streak: 4
+tracker_max_gap_s: 30.0
+tracker_max_position_sigma_m: 10.0
+tracker_init_min_baseline_m: 1.5
+tracker_mag_noise_deg: 3.0
+tracker_mag_bias_sigma_deg: 6.0

@@ -310,6 +310,8 @@ TEST_F(EvalPlots, WritesFilesOfTheExposedSizes) {
   const PlotOptions opt;
   const PlotReport r = WriteEvaluationPlots(in_, out, opt);
   ASSERT_EQ(r.files.size(), 4u);
+  // MAVLOC_PLOTS_TEST_OUT=DIR keeps a copy of the pictures, to look at them.
+  if (const char* keep = std::getenv("MAVLOC_PLOTS_TEST_OUT")) WriteEvaluationPlots(in_, keep, opt);
   const cv::Mat top = cv::imread(out + "/flight_00_topview.png");
   const cv::Mat enu = cv::imread(out + "/flight_00_enu.png");
   const cv::Mat ell = cv::imread(out + "/flight_00_ellipses.png");

@@ -263,7 +263,7 @@ void DrawGrid(cv::Mat& img, const GroundView& v) {
   }
   for (double n = std::ceil(lo.y() / step) * step; n <= hi.y(); n += step) {
     const double y = v.PixelFromWorld(0, n).y;
-    if (y > 60 && y < img.rows - 30) Text(img, "N " + Format(TickFormat(step), n), cv::Point(4, int(y) - 4), 0.4);
+    if (y > 100 && y < img.rows - 75) Text(img, "N " + Format(TickFormat(step), n), cv::Point(4, int(y) - 4), 0.4);
   }
 }
 
@@ -382,11 +382,17 @@ GroundView EllipseView(const Collected& c, const PlotOptions& o) {
   for (const Fix& f : c.fixes) {
     ExtendBox(f.sample.world, &lo, &hi);
     if (f.has_truth) ExtendBox(f.truth, &lo, &hi);
+    // The whole ellipse, unless it is so large that it would hide the rest.
+    double a = 0, b = 0, az = 0;
+    if (HorizontalEllipse95(f.row->covariance.topLeftCorner<2, 2>(), &a, &b, &az) && a <= o.ellipse_fit_max_m) {
+      ExtendBox(f.sample.world + Vec3(a, a, 0), &lo, &hi);
+      ExtendBox(f.sample.world - Vec3(a, a, 0), &lo, &hi);
+    }
   }
   if (!(lo.x() <= hi.x()))
     for (const auto& s : c.truth) ExtendBox(s.world, &lo, &hi);
   if (!(lo.x() <= hi.x())) lo = hi = Vec2::Zero();
-  const double margin = std::max(3.0, 0.08 * std::max(hi.x() - lo.x(), hi.y() - lo.y()));
+  const double margin = std::max(2.0, 0.05 * std::max(hi.x() - lo.x(), hi.y() - lo.y()));
   return FitGroundView(lo, hi, margin, o.ellipses_size_px);
 }
 
@@ -467,7 +473,7 @@ struct Axis {
 cv::Mat DrawEnu(const PlotInputs& in, const Collected& c, const PlotOptions& o) {
   const int W = o.enu_width_px, H = o.enu_height_px;
   cv::Mat img(H, W, CV_8UC3, plot_colour::kBackground);
-  const int left = 100, right = 20, top = 60, bottom = 60, gap = 34;
+  const int left = 140, right = 20, top = 60, bottom = 60, gap = 34;
   const int panel_h = (H - top - bottom - 2 * gap) / 3, panel_w = W - left - right;
 
   // The time axis covers every series.
@@ -533,7 +539,7 @@ cv::Mat DrawEnu(const PlotInputs& in, const Collected& c, const PlotOptions& o) 
       Text(img, s, cv::Point(int(p.x) - TextSize(s, 0.42).width / 2, panel.y + panel.height + 16), 0.42);
     }
     cv::rectangle(img, panel, cv::Scalar(120, 120, 120), 1);
-    Text(img, names[k], cv::Point(12, panel.y + panel.height / 2 + 6), 0.6, plot_colour::kText, 1);
+    Text(img, names[k], cv::Point(10, panel.y + panel.height / 2 + 6), 0.6, plot_colour::kText, 1);
 
     // Series, clipped to the panel.
     cv::Mat roi = img(panel);

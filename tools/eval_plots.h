@@ -62,6 +62,9 @@ struct PlotOptions {
   // view (one gross fix must not shrink the flight to a dot); they are still
   // drawn, clipped at the border, and counted in the messages.
   double topview_outlier_m = 100;
+  // The ellipse view is fitted to the fixes, their true positions and every
+  // ellipse whose semi-major axis is at most this (larger ones are clipped).
+  double ellipse_fit_max_m = 25;
 };
 
 // The colours (BGR) of the pictures, for the legend and the tests.

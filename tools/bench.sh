@@ -84,7 +84,9 @@ echo "bench: builder"
 "${PIN[@]}" "$BIN/mavloc-bench" builder --work "$WORK" --db "$TILE" --out "$TABLES" >/dev/null
 
 # ---- peers ----
-METHODS=(--method "mavloc=$TABLES/runtime_poses_1t.csv" --note "mavloc=1 thread, profile default, budget 200 ms")
+METHODS=(--method "mavloc=$TABLES/runtime_poses_1t.csv" --note "mavloc=1 thread, default profile (budget 200 ms)"
+         --method "mavloc-unlimited=$TABLES/runtime_poses_1t_unlimited.csv" --note "mavloc-unlimited=1 thread, budget unlimited (--deterministic)"
+         --method "mavloc-2threads=$TABLES/runtime_poses_2t.csv" --note "mavloc-2threads=2 threads, budget 200 ms; ms includes the wait in the ring")
 rm -f "$TABLES/peers.txt"
 if [ "$PEERS" = 1 ] && [ -x "$BIN/mavloc-seed-baseline" ]; then
   echo "bench: seed baseline (stock OpenCV ASIFT + FLANN + EPnP RANSAC; slow by design)"

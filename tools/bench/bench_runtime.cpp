@@ -41,6 +41,8 @@ namespace fs = std::filesystem;
 
 struct PipelineRun {
   int threads = 0;
+  double budget_ms = 0;  // 0: unlimited
+  std::string label;
   TimingCounters counters;
   long long frames = 0;
   double wall_s = 0;
@@ -89,34 +91,42 @@ int RunRuntime(const Args& args) {
   const CameraInfo camera = FlightCamera(flight);
   const FeatureType feature_type = QueryFeatureTypeForTile(*tile);
 
-  // ---- pipeline runs: 1 and 2 threads alternated ----
+  // ---- pipeline runs: 1 and 2 threads at the profile's budget, and 1
+  // thread unlimited (mavloc-localize --deterministic: the accuracy the
+  // machine's load cannot touch); configurations alternated run by run ----
   std::vector<std::unique_ptr<PipelineRun>> runs;
-  PipelineRun* by_threads[3] = {nullptr, nullptr, nullptr};
-  for (int threads : {1, 2}) {
+  auto add_run = [&](int threads, double budget_ms, const std::string& file) {
     runs.push_back(std::make_unique<PipelineRun>());
-    runs.back()->threads = threads;
-    runs.back()->poses_path = (fs::path(scratch) / ("runtime_poses_" + std::to_string(threads) + "t.csv")).string();
-    by_threads[threads] = runs.back().get();
-  }
+    PipelineRun& r = *runs.back();
+    r.threads = threads;
+    r.budget_ms = budget_ms;
+    r.label = Fmt("%d thread%s, budget %s", threads, threads == 1 ? "" : "s",
+                  budget_ms > 0 ? Fmt("%.0f ms", budget_ms).c_str() : "unlimited");
+    r.poses_path = (fs::path(scratch) / file).string();
+  };
+  add_run(1, profile.budget_ms, "runtime_poses_1t.csv");
+  add_run(2, profile.budget_ms, "runtime_poses_2t.csv");
+  if (profile.budget_ms > 0) add_run(1, 0, "runtime_poses_1t_unlimited.csv");
+  const int num_runs = static_cast<int>(runs.size());
   for (int rep = 0; rep < repeats; ++rep) {
-    for (int k = 0; k < 2; ++k) {
-      const int threads = (rep + k) % 2 == 0 ? 1 : 2;
-      PipelineRun& run = *by_threads[threads];
+    for (int k = 0; k < num_runs; ++k) {
+      PipelineRun& run = *runs[(rep + k) % num_runs];
       RuntimeProfile p = profile;
-      p.threads = threads;
+      p.threads = run.threads;
+      p.budget_ms = run.budget_ms;
       FlightFolderSource source(flight);
       Localizer localizer(*tile, camera, p);
       FrontEnd front(camera, p, feature_type);
       PosesSink sink(run.poses_path);
       PipelineOptions po;
-      po.threads = threads;
+      po.threads = run.threads;
       po.ring_slots = p.ring_slots;
       const PipelineStats stats = RunPipeline(source, front, localizer, sink, p, po, &run.counters);
       sink.Close();
       run.frames += stats.frames;
       run.wall_s += stats.wall_s;
       for (int s = 0; s < 8; ++s) run.by_status[s] += stats.by_status[s];
-      std::fprintf(stderr, "mavloc-bench runtime: run %d, %d thread(s): %lld frames in %.2f s\n", rep, threads,
+      std::fprintf(stderr, "mavloc-bench runtime: run %d, %s: %lld frames in %.2f s\n", rep, run.label.c_str(),
                    stats.frames, stats.wall_s);
     }
   }
@@ -165,32 +175,41 @@ int RunRuntime(const Args& args) {
   std::ostringstream text;
   text << "### Runtime: mavloc-localize's pipeline on " << flight_id << "\n\n"
        << Fmt("Tile: %zu cutouts, %zu features, %.1f MB. Profile: budget %s, max_keypoints %d, max_candidates %d; "
-              "%d run(s) per thread count, alternated.\n\n",
+              "%d run(s) per configuration, alternated.\n\n",
               tile->num_cutouts(), tile->num_features(), tile->file_bytes() / 1e6,
               profile.budget_ms > 0 ? Fmt("%.0f ms", profile.budget_ms).c_str() : "unlimited", profile.max_keypoints,
               profile.max_candidates, repeats);
   Table stages;
-  stages.header = {"stage", "1 thread median ms", "1 thread p99 ms", "2 threads median ms", "2 threads p99 ms"};
-  for (int s = 0; s < kStageCount; ++s) {
-    const auto a = by_threads[1]->counters.Summarise(static_cast<Stage>(s));
-    const auto b = by_threads[2]->counters.Summarise(static_cast<Stage>(s));
-    if (a.samples == 0 && b.samples == 0) continue;
-    stages.rows.push_back({StageName(static_cast<Stage>(s)), Fmt("%.2f", a.median_ms), Fmt("%.2f", a.p99_ms),
-                           Fmt("%.2f", b.median_ms), Fmt("%.2f", b.p99_ms)});
+  stages.header = {"stage"};
+  for (const auto& r : runs) {
+    stages.header.push_back(r->label + ": median ms");
+    stages.header.push_back("p99 ms");
   }
-  text << "Per-stage latency (wall time per frame; total = capture to row, including any wait in the ring)\n\n"
+  for (int s = 0; s < kStageCount; ++s) {
+    std::vector<std::string> row{StageName(static_cast<Stage>(s))};
+    size_t samples = 0;
+    for (const auto& r : runs) {
+      const auto sum = r->counters.Summarise(static_cast<Stage>(s));
+      samples += sum.samples;
+      row.push_back(Fmt("%.2f", sum.median_ms));
+      row.push_back(Fmt("%.2f", sum.p99_ms));
+    }
+    if (samples > 0) stages.rows.push_back(row);
+  }
+  text << "Per-stage latency (wall time per frame over the frames that ran the stage; total = capture to row, "
+          "including a frame's wait in the ring with 2 threads)\n\n"
        << stages.Markdown() << "\n";
 
   Table throughput;
-  throughput.header = {"threads", "frames", "wall s", "frames/s", "ok", "statuses"};
-  for (int threads : {1, 2}) {
-    const PipelineRun& r = *by_threads[threads];
+  throughput.header = {"configuration", "frames", "wall s", "frames/s", "ok", "statuses"};
+  for (const auto& rp : runs) {
+    const PipelineRun& r = *rp;
     std::string statuses;
     for (int s = 0; s < 8; ++s)
       if (r.by_status[s] > 0)
         statuses += (statuses.empty() ? "" : ", ") + std::string(ToString(static_cast<PoseStatus>(s))) + " " +
                     std::to_string(r.by_status[s]);
-    throughput.rows.push_back({Fmt("%d", threads), Fmt("%lld", r.frames), Fmt("%.2f", r.wall_s),
+    throughput.rows.push_back({r.label, Fmt("%lld", r.frames), Fmt("%.2f", r.wall_s),
                                Fmt("%.2f", r.wall_s > 0 ? r.frames / r.wall_s : 0.0),
                                Fmt("%lld", r.by_status[static_cast<int>(PoseStatus::kOk)]), statuses});
   }
@@ -219,12 +238,12 @@ int RunRuntime(const Args& args) {
     const std::string truth_path = dataset + "/groundtruth/flights/" + flight_id + ".csv";
     const auto truth = ReadFrameTruth(truth_path);
     Table accuracy;
-    accuracy.header = {"threads", "frames", "ok", "recall@(0.5 m, 5 deg)", "recall@(5 m, 10 deg)", "gross errors",
+    accuracy.header = {"configuration", "frames", "ok", "recall@(0.5 m, 5 deg)", "recall@(5 m, 10 deg)", "gross errors",
                        "median pos err m", "median ms", "p99 ms"};
-    for (int threads : {1, 2}) {
-      const PipelineRun& r = *by_threads[threads];
+    for (const auto& rp : runs) {
+      const PipelineRun& r = *rp;
       const FlightMetrics m = EvaluateFlight(truth, ReadPoses(r.poses_path), r.poses_path);
-      accuracy.rows.push_back({Fmt("%d", threads), Fmt("%d", m.frames), Fmt("%d", m.ok),
+      accuracy.rows.push_back({r.label, Fmt("%d", m.frames), Fmt("%d", m.ok),
                                Fmt("%.1f%%", 100 * m.recall[1]), Fmt("%.1f%%", 100 * m.recall[3]),
                                Fmt("%.1f%%", 100 * m.gross_error_rate),
                                m.ok ? Fmt("%.3f", m.median_position_m) : std::string("-"), Fmt("%.1f", m.median_ms),

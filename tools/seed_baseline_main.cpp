@@ -6,7 +6,8 @@
 //   mavloc-seed-baseline --db TILE --flight DATASET/flights/ID --out poses.csv
 //                        [--work WORKDIR] [--candidates 8] [--max-frames N]
 //                        [--no-cache] [--cache-cutouts 64] [--threads 2]
-//                        [--min-inliers 12] [--ransac-iterations 1000]
+//                        [--min-inliers 12] [--ransac-iterations 1000] [--ransac-px 2]
+//                        [--truth GROUNDTRUTH.csv]
 //
 // Per frame: undistort (camera.yaml), ASIFT (cv::AffineFeature over cv::SIFT,
 // OpenCV's default tilts and rotations), the `candidates` regular cutouts
@@ -21,7 +22,13 @@
 // they are cached here in memory (the features and their FLANN index, least
 // recently used out first): a frame then pays only for the cutouts it sees
 // first. --no-cache is the seed's way. `ms` in poses.csv is the frame's wall
-// time including any cutout extraction it triggered.
+// time including any cutout extraction it triggered; the log also gives the
+// process CPU time per frame (steadier than wall time on a shared machine).
+//
+// --truth (diagnostics, not for timing): per frame, how many 2D-3D matches
+// of the chosen cutout reproject within 2 / 8 px under the true pose, and
+// per candidate the share of its 3D points inside the true frame, its
+// ratio-test matches and how many of them are true (within 8 px).
 //
 // Writes one poses.csv row per processed frame (all frames unless
 // --max-frames): ok, or no_candidates (no GPS fix / no cutout), no_match (no
@@ -36,6 +43,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <ctime>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -43,6 +52,7 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <numeric>
 #include <string>
 #include <vector>
 
@@ -63,6 +73,14 @@ namespace {
 
 double MsSince(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+// CPU time of the whole process (all threads), ms: on the shared 2-core
+// machine wall times swing with the load, CPU time much less.
+double ProcessCpuMs() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
 }
 
 struct Options {
@@ -90,7 +108,7 @@ void Usage() {
                "         [--no-cache]           extract the cutouts' ASIFT per frame (the seed's way)\n"
                "         [--cache-cutouts 64]   cutouts kept in memory (least recently used out first)\n"
                "         [--threads 2]          OpenCV threads\n"
-               "         [--min-inliers 12] [--ransac-iterations 1000] [--ratio 0.8]\n"
+               "         [--min-inliers 12] [--ransac-iterations 1000] [--ratio 0.8] [--ransac-px 2]\n"
                "         [--truth GROUNDTRUTH.csv]  diagnostics: 2D-3D matches consistent with the true pose\n");
 }
 
@@ -223,6 +241,7 @@ bool ParseArgs(int argc, char** argv, Options* o) {
     else if (a == "--min-inliers") o->min_inliers = std::atoi(value());
     else if (a == "--ransac-iterations") o->ransac_iterations = std::atoi(value());
     else if (a == "--ratio") o->ratio = std::atof(value());
+    else if (a == "--ransac-px") o->ransac_px = std::atof(value());
     else if (a == "--truth") o->truth_path = value();
     else if (a == "-h" || a == "--help") return false;
     else throw std::invalid_argument("unknown argument '" + a + "'");
@@ -231,8 +250,8 @@ bool ParseArgs(int argc, char** argv, Options* o) {
     throw std::invalid_argument("--db, --flight and --out are required");
   if (o->work_dir.empty()) o->work_dir = o->tile_path + ".work";
   if (o->candidates < 1 || o->threads < 1 || o->min_inliers < 5 || o->ransac_iterations < 1 ||
-      !(o->ratio > 0 && o->ratio <= 1))
-    throw std::invalid_argument("--candidates, --threads >= 1, --min-inliers >= 5, 0 < --ratio <= 1");
+      !(o->ratio > 0 && o->ratio <= 1) || !(o->ransac_px > 0))
+    throw std::invalid_argument("--candidates, --threads >= 1, --min-inliers >= 5, 0 < --ratio <= 1, --ransac-px > 0");
   return true;
 }
 
@@ -274,18 +293,20 @@ int main(int argc, char** argv) {
       for (const mavloc::FrameTruth& t : mavloc::ReadFrameTruth(o.truth_path)) truth[t.frame_id] = t.world_from_cam;
     Baseline baseline(o, *tile);
     std::vector<mavloc::PoseRecord> rows;
-    std::vector<double> frame_asift_ms, match_ms, pnp_ms;
+    std::vector<double> frame_asift_ms, match_ms, pnp_ms, cpu_frame_ms;
     uint64_t rng = 20131213;
     const size_t n = o.max_frames >= 0 ? std::min<size_t>(frames.size(), o.max_frames) : frames.size();
     for (size_t f = 0; f < n; ++f) {
       const mavloc::FrameRecord& fr = frames[f];
       const auto t0 = Clock::now();
+      const double cpu0 = ProcessCpuMs();
       mavloc::PoseRecord r;
       r.frame_id = fr.frame_id;
       r.t_s = fr.t_s;
       double t_frame = 0, t_cutouts = 0, t_match = 0, t_pnp = 0;
       size_t num_frame_features = 0, num_matches = 0, num_2d3d = 0;
       int true_2px = -1, true_8px = -1;  // 2D-3D matches within 2 / 8 px of the truth (--truth)
+      std::string truth_candidates;      // per candidate: share of its 3D points the true frame sees, true matches
       [&] {
         const cv::Mat image = cv::imread((flight / "images" / fr.image).string(), cv::IMREAD_GRAYSCALE);
         if (image.empty() || image.cols != raw.width || image.rows != raw.height) {
@@ -322,6 +343,32 @@ int main(int argc, char** argv) {
           ts = Clock::now();
           std::vector<cv::DMatch> m = baseline.Match(frame, e);
           t_match += MsSince(ts);
+          if (const auto it = truth.find(fr.frame_id); it != truth.end()) {
+            // Diagnostics only (off the timed path's meaning: --truth runs are not timing runs).
+            const mavloc::CoordinateMap& map = baseline.Map(c, e);
+            int seen = 0, valid = 0, good = 0;
+            for (int y = 0; y < map.depth.rows; y += 8)
+              for (int x = 0; x < map.depth.cols; x += 8) {
+                if (!map.Valid(x, y)) continue;
+                ++valid;
+                mavloc::Vec2 px;
+                if (undistorted.Project(it->second.CamFromWorld(map.WorldPoint(x, y)), &px) && px.x() >= 0 &&
+                    px.y() >= 0 && px.x() < undistorted.width && px.y() < undistorted.height)
+                  ++seen;
+              }
+            for (const cv::DMatch& dm : m) {
+              mavloc::Vec3 X;
+              mavloc::Vec2 px;
+              if (mavloc::seed::WorldPointAtPixel(map, e.features.keypoints[dm.trainIdx].pt, &X) &&
+                  undistorted.Project(it->second.CamFromWorld(X), &px) &&
+                  (px - mavloc::Vec2(frame.keypoints[dm.queryIdx].pt.x, frame.keypoints[dm.queryIdx].pt.y)).norm() <= 8)
+                ++good;
+            }
+            char buf[160];
+            std::snprintf(buf, sizeof buf, " %s:%.2f/%zu/%d", std::string(tile->cutout(c).id).c_str(),
+                          valid ? static_cast<double>(seen) / valid : 0.0, m.size(), good);
+            truth_candidates += buf;
+          }
           if (m.size() > best_matches.size()) {
             best = c;
             best_matches = std::move(m);
@@ -407,17 +454,20 @@ int main(int argc, char** argv) {
         t_pnp = MsSince(ts);
       }();
       r.ms = MsSince(t0);
+      const double cpu_ms = ProcessCpuMs() - cpu0;
+      cpu_frame_ms.push_back(cpu_ms);
       if (t_frame > 0) frame_asift_ms.push_back(t_frame);
       if (t_match > 0) match_ms.push_back(t_match);
       if (t_pnp > 0) pnp_ms.push_back(t_pnp);
       std::fprintf(stderr,
                    "frame %lld: %s %s inliers %d | frame ASIFT %.0f ms (%zu features), cutout ASIFT %.0f ms, "
-                   "FLANN %.0f ms (%zu matches, %zu 2D-3D), PnP %.0f ms | %.0f ms%s\n",
+                   "FLANN %.0f ms (%zu matches, %zu 2D-3D), PnP %.0f ms | %.0f ms (CPU %.0f ms)%s\n",
                    r.frame_id, mavloc::ToString(r.status), r.cutout.c_str(), r.inliers, t_frame, num_frame_features,
-                   t_cutouts, t_match, num_matches, num_2d3d, t_pnp, r.ms,
+                   t_cutouts, t_match, num_matches, num_2d3d, t_pnp, r.ms, cpu_ms,
                    true_2px < 0 ? ""
                                 : (" | true pose: " + std::to_string(true_2px) + " within 2 px, " +
-                                   std::to_string(true_8px) + " within 8 px").c_str());
+                                   std::to_string(true_8px) + " within 8 px; candidates (seen share/matches/true):" +
+                                   truth_candidates).c_str());
       rows.push_back(r);
     }
     mavloc::WritePoses(o.out_path, rows);
@@ -431,12 +481,17 @@ int main(int argc, char** argv) {
     const double per_cutout = baseline.misses() ? baseline.extract_total_ms() / baseline.misses() : 0;
     const double median_frame = mavloc::Quantile(frame_asift_ms, 0.5);
     std::fprintf(stderr,
-                 "mavloc-seed-baseline: %zu frames, %d ok; per frame median %.0f ms, p99 %.0f ms (wall, %d threads)\n"
+                 "mavloc-seed-baseline: %zu frames, %d ok; per frame median %.0f ms, p99 %.0f ms (wall, %d threads); "
+                 "CPU median %.0f ms, mean %.0f ms\n"
                  "  frame ASIFT median %.0f ms; FLANN median %.0f ms; PnP median %.1f ms\n"
                  "  cutout ASIFT: %lld extractions, %.0f ms each on average, %lld cache hits\n"
                  "  the seed's way (cutouts extracted per frame) would take about %.0f ms per frame\n"
                  "wrote %s\n",
-                 rows.size(), ok, mavloc::Quantile(ms, 0.5), mavloc::Quantile(ms, 0.99), o.threads, median_frame,
+                 rows.size(), ok, mavloc::Quantile(ms, 0.5), mavloc::Quantile(ms, 0.99), o.threads,
+                 mavloc::Quantile(cpu_frame_ms, 0.5),
+                 cpu_frame_ms.empty() ? 0.0
+                                      : std::accumulate(cpu_frame_ms.begin(), cpu_frame_ms.end(), 0.0) / cpu_frame_ms.size(),
+                 median_frame,
                  mavloc::Quantile(match_ms, 0.5), mavloc::Quantile(pnp_ms, 0.5), baseline.misses(), per_cutout,
                  baseline.hits(),
                  median_frame + o.candidates * per_cutout + mavloc::Quantile(match_ms, 0.5) +

@@ -373,6 +373,27 @@ TEST_F(EvalPlots, TruthIsDrawnWhereTheMappingPutsIt) {
                             plot_colour::kEllipse, 1, 40));
 }
 
+TEST_F(EvalPlots, EnuShowsTheFusedBandOnlyWithACovariance) {
+  auto band_pixels = [](const cv::Mat& img) {
+    int n = 0;
+    for (int y = 0; y < img.rows; ++y)
+      for (int x = 0; x < img.cols; ++x) {
+        const cv::Vec3b v = img.at<cv::Vec3b>(y, x);
+        // Anti-aliased 1-pixel lines rarely hit the exact colour.
+        n += std::abs(v[0] - plot_colour::kFusedBand[0]) <= 25 && std::abs(v[1] - plot_colour::kFusedBand[1]) <= 25 &&
+             std::abs(v[2] - plot_colour::kFusedBand[2]) <= 25;
+      }
+    return n;
+  };
+  WriteEvaluationPlots(in_, (dir_.path() / "a").string());
+  const int with = band_pixels(cv::imread((dir_.path() / "a" / "flight_00_enu.png").string()));
+  for (auto& p : in_.poses) p.covariance.setConstant(std::numeric_limits<double>::quiet_NaN());
+  WriteEvaluationPlots(in_, (dir_.path() / "b").string());
+  const int without = band_pixels(cv::imread((dir_.path() / "b" / "flight_00_enu.png").string()));
+  // The legend swatch has the colour in both; the band adds hundreds of pixels.
+  EXPECT_GT(with, without + 300) << with << " vs " << without;
+}
+
 TEST_F(EvalPlots, GeoJsonParsesAndRoundTrips) {
   const std::string out = (dir_.path() / "plots").string();
   WriteEvaluationPlots(in_, out);

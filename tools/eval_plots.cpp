@@ -29,6 +29,7 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr int kShift = 4;  // sub-pixel bits of every OpenCV drawing call
 constexpr double kShiftScale = 1 << kShift;
 constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
+constexpr double kSigma95 = 1.96;  // two-sided 95% of a normal variable
 
 // ---- what is drawn ----------------------------------------------------------
 
@@ -36,6 +37,7 @@ struct Sample {
   long long frame_id = 0;
   double t_s = kNaN;
   Vec3 world = Vec3::Zero();
+  Vec3 sigma_m = Vec3::Constant(kNaN);  // standard deviations of E, N, U from poses.csv, NaN if unknown
 };
 using Segment = std::vector<Sample>;
 
@@ -83,7 +85,9 @@ Collected Collect(const PlotInputs& in, std::vector<std::string>* messages) {
       close_segment(&current, &c.fused);
       continue;
     }
-    const Sample s{r.frame_id, r.t_s, r.world_from_cam.position};
+    Sample s{r.frame_id, r.t_s, r.world_from_cam.position};
+    for (int k = 0; k < 3; ++k)
+      if (std::isfinite(r.covariance(k, k)) && r.covariance(k, k) >= 0) s.sigma_m[k] = std::sqrt(r.covariance(k, k));
     if (r.source == PoseSource::kTracked) {
       current.push_back(s);
       ++c.fused_rows;
@@ -554,11 +558,33 @@ cv::Mat DrawEnu(const PlotInputs& in, const Collected& c, const PlotOptions& o) 
     for (const auto& s : c.gps) series(s, plot_colour::kGps, 1);
     for (size_t e = 0; e < c.extra.size(); ++e)
       for (const auto& s : c.extra[e]) series(s, plot_colour::kExtra[e % 4], 2);
+    // The fused path's 95% band (+-1.96 sigma of its own covariance) under
+    // everything, so a tracker's consistency can be read off: the truth
+    // should stay inside it.
+    for (const auto& s : c.fused)
+      for (double side : {-1.0, 1.0})
+        for (size_t i = 1; i < s.size(); ++i) {
+          const double a = s[i - 1].world[k] + side * kSigma95 * s[i - 1].sigma_m[k];
+          const double b = s[i].world[k] + side * kSigma95 * s[i].sigma_m[k];
+          if (!std::isfinite(a) || !std::isfinite(b) || !std::isfinite(s[i - 1].t_s) || !std::isfinite(s[i].t_s))
+            continue;
+          Line(roi, to_px(s[i - 1].t_s, a) - off, to_px(s[i].t_s, b) - off, plot_colour::kFusedBand, 1);
+        }
     series(c.truth, plot_colour::kTruth, 3);
     for (const auto& s : c.fused) series(s, plot_colour::kFused, 2);
-    for (const auto& f : c.fixes)
-      if (std::isfinite(f.sample.t_s) && std::isfinite(f.sample.world[k]))
-        Dot(roi, to_px(f.sample.t_s, f.sample.world[k]) - off, 3.5, plot_colour::kFix);
+    for (const auto& f : c.fixes) {
+      if (!std::isfinite(f.sample.t_s) || !std::isfinite(f.sample.world[k])) continue;
+      const cv::Point2d p = to_px(f.sample.t_s, f.sample.world[k]) - off;
+      const double sd = f.sample.sigma_m[k];
+      if (std::isfinite(sd)) {  // 95% error bar
+        const cv::Point2d hi = to_px(f.sample.t_s, f.sample.world[k] + kSigma95 * sd) - off;
+        const cv::Point2d lo = to_px(f.sample.t_s, f.sample.world[k] - kSigma95 * sd) - off;
+        Line(roi, lo, hi, plot_colour::kFix, 1);
+        Line(roi, lo - cv::Point2d(3, 0), lo + cv::Point2d(3, 0), plot_colour::kFix, 1);
+        Line(roi, hi - cv::Point2d(3, 0), hi + cv::Point2d(3, 0), plot_colour::kFix, 1);
+      }
+      Dot(roi, p, 3.5, plot_colour::kFix);
+    }
   }
   Text(img, "t (s)", cv::Point(left + panel_w / 2 - 20, H - 14), 0.55);
   Text(img, in.flight_id + ": E, N, U over time, " + CrsName(in.crs), cv::Point(left, 22), 0.55);
@@ -570,7 +596,8 @@ cv::Mat DrawEnu(const PlotInputs& in, const Collected& c, const PlotOptions& o) 
   };
   std::vector<Item> items = {{"ground truth", plot_colour::kTruth, false},
                              {"fused (tracked)", plot_colour::kFused, false},
-                             {"global fixes", plot_colour::kFix, true},
+                             {"fused +-1.96 sigma", plot_colour::kFusedBand, false},
+                             {"global fixes, +-1.96 sigma bars", plot_colour::kFix, true},
                              {"GPS log", plot_colour::kGps, false}};
   for (size_t e = 0; e < in.extra_paths.size(); ++e)
     items.push_back({in.extra_paths[e].name, plot_colour::kExtra[e % 4], false});

@@ -3,7 +3,8 @@
 //                          fused path (source=tracked), global fixes, GPS log,
 //                          extra paths (pure VO, ...); legend, scale bar, north
 //                          arrow, grid in the world CRS (the seed thesis's Fig. 5.9)
-//   <flight>_enu.png       E, N, U over time for truth, fused, fixes and GPS (Fig. 5.11)
+//   <flight>_enu.png       E, N, U over time for truth, fused (with its 95% band), fixes
+//                          (with 95% error bars) and GPS (Fig. 5.11)
 //   <flight>_ellipses.png  the fixes' 95% horizontal error ellipses around the
 //                          fixes, with the true positions (Fig. 5.4)
 //   <flight>_paths.geojson the same paths and fixes in WGS84 for a GIS (RFC 7946)
@@ -75,6 +76,7 @@ inline const cv::Scalar kGrid(225, 215, 205);
 inline const cv::Scalar kText(30, 30, 30);
 inline const cv::Scalar kTruth(0, 150, 0);       // green
 inline const cv::Scalar kFused(200, 90, 0);      // blue
+inline const cv::Scalar kFusedBand(240, 200, 160);  // light blue: the fused path's 95% band (E, N, U panels)
 inline const cv::Scalar kFix(0, 0, 215);         // red
 inline const cv::Scalar kGps(0, 140, 255);       // orange
 inline const cv::Scalar kEllipse(0, 0, 215);     // red, as the fixes

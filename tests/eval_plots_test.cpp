@@ -298,6 +298,8 @@ TEST_F(EvalPlots, LoadsEverySource) {
   EXPECT_EQ(in_.poses.size(), size_t(kFrames - 1));
   // Walls have no area from above: 3 boxes x (2 roof + 2 floor) triangles.
   EXPECT_EQ(in_.building_triangles.size(), 12u);
+  // Outlines: the 4 eaves of each flat roof (its diagonal is shared).
+  EXPECT_EQ(in_.building_outlines.size(), 12u);
   // The NaN covariance row is kept (with NaN) and reported.
   bool said_nan = false;
   for (const auto& m : load_messages_) said_nan |= m.find("NaN covariance") != std::string::npos;

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <limits>
+#include <map>
 #include <memory>
 #include <unordered_map>
 
@@ -236,13 +237,16 @@ void DrawPolyline(cv::Mat& img, const GroundView& v, const Segment& s, const cv:
   if (s.size() == 1) Dot(img, v.PixelFromWorld(s[0].world.x(), s[0].world.y()), thickness, c);
 }
 
-void DrawBuildings(cv::Mat& img, const GroundView& v, const std::vector<std::array<Vec2, 3>>& tris) {
+void DrawBuildings(cv::Mat& img, const GroundView& v, const PlotInputs& in) {
   // Filled without anti-aliasing: neighbouring triangles leave no seams.
-  for (const auto& t : tris) {
+  for (const auto& t : in.building_triangles) {
     cv::Point p[3];
     for (int k = 0; k < 3; ++k) p[k] = Px(v.PixelFromWorld(t[k].x(), t[k].y()));
     cv::fillConvexPoly(img, p, 3, plot_colour::kBuilding, cv::LINE_8, kShift);
   }
+  for (const auto& e : in.building_outlines)
+    Line(img, v.PixelFromWorld(e[0].x(), e[0].y()), v.PixelFromWorld(e[1].x(), e[1].y()), plot_colour::kBuildingOutline,
+         1);
 }
 
 // Grid lines every nice step with world coordinates written at the top and
@@ -416,7 +420,7 @@ cv::Mat DrawTopView(const PlotInputs& in, const Collected& c, const PlotOptions&
   size_t outside = 0;
   const GroundView v = TopView(in, c, o, &outside);
   cv::Mat img(v.size_px, CV_8UC3, plot_colour::kBackground);
-  DrawBuildings(img, v, in.building_triangles);
+  DrawBuildings(img, v, in);
   DrawGrid(img, v);
   std::vector<LegendEntry> legend;
   for (const auto& s : c.gps) DrawPolyline(img, v, s, plot_colour::kGps, 1);
@@ -616,7 +620,7 @@ cv::Mat DrawEnu(const PlotInputs& in, const Collected& c, const PlotOptions& o) 
 cv::Mat DrawEllipses(const PlotInputs& in, const Collected& c, const PlotOptions& o, std::vector<std::string>* messages) {
   const GroundView v = EllipseView(c, o);
   cv::Mat img(v.size_px, CV_8UC3, plot_colour::kBackground);
-  DrawBuildings(img, v, in.building_triangles);
+  DrawBuildings(img, v, in);
   DrawGrid(img, v);
   DrawPolyline(img, v, c.truth, plot_colour::kTruth, 1);
   size_t with_ellipse = 0, truth_inside = 0, truth_known = 0;
@@ -927,17 +931,41 @@ NamedPath ReadExtraPath(const std::string& name, const std::string& path) {
   return p;
 }
 
-std::vector<std::array<Vec2, 3>> ReadBuildingFootprints(const std::string& obj_path) {
+std::vector<std::array<Vec2, 3>> ReadBuildingFootprints(const std::string& obj_path,
+                                                        std::vector<std::array<Vec2, 2>>* outlines) {
   const Mesh mesh = ReadObj(obj_path);
   std::vector<std::array<Vec2, 3>> out;
   out.reserve(mesh.NumTriangles());
-  for (const auto& tri : mesh.triangles) {
+  // Roof edges keyed by their ground end points in millimetres (sorted), with
+  // a count; an ordered map keeps the output order deterministic.
+  using Key = std::array<long long, 4>;
+  std::map<Key, std::pair<int, std::array<Vec2, 2>>> edges;
+  auto mm = [](double v) { return static_cast<long long>(std::llround(v * 1000)); };
+  for (size_t i = 0; i < mesh.triangles.size(); ++i) {
+    const auto& tri = mesh.triangles[i];
     std::array<Vec2, 3> t;
     for (int k = 0; k < 3; ++k) t[k] = mesh.vertices[tri[k]].head<2>();
     // Walls project to slivers of no area: leave them out.
     const double area2 = (t[1] - t[0]).x() * (t[2] - t[0]).y() - (t[1] - t[0]).y() * (t[2] - t[0]).x();
-    if (std::abs(area2) > 1e-6) out.push_back(t);
+    if (std::abs(area2) <= 1e-6) continue;
+    out.push_back(t);
+    if (!outlines || !(mesh.TriangleNormal(i).z() > 0.05)) continue;
+    for (int k = 0; k < 3; ++k) {
+      Vec2 a = t[k], b = t[(k + 1) % 3];
+      Key key{mm(a.x()), mm(a.y()), mm(b.x()), mm(b.y())};
+      if (std::make_pair(key[0], key[1]) > std::make_pair(key[2], key[3])) {
+        std::swap(key[0], key[2]);
+        std::swap(key[1], key[3]);
+        std::swap(a, b);
+      }
+      auto& e = edges[key];
+      ++e.first;
+      e.second = {a, b};
+    }
   }
+  if (outlines)
+    for (const auto& [key, e] : edges)
+      if (e.first == 1) outlines->push_back(e.second);
   return out;
 }
 
@@ -974,7 +1002,7 @@ PlotInputs LoadPlotInputs(const std::string& dataset_dir, const std::string& fli
   optional(ds / "flights" / flight_id / "frames.csv", "no GPS log",
            [&](const std::string& p) { in.frames = ReadFrames(p); });
   optional(ds / "model" / "cadastral.obj", "no building footprints",
-           [&](const std::string& p) { in.building_triangles = ReadBuildingFootprints(p); });
+           [&](const std::string& p) { in.building_triangles = ReadBuildingFootprints(p, &in.building_outlines); });
   return in;
 }
 

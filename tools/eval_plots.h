@@ -52,6 +52,8 @@ struct PlotInputs {
   std::vector<NamedPath> extra_paths;   // --extra-path NAME=FILE.csv
   // Building triangles projected to the ground plane: three (E, N) corners each.
   std::vector<std::array<Vec2, 3>> building_triangles;
+  // Roof outlines (eaves) as ground segments: drawn darker over the fill.
+  std::vector<std::array<Vec2, 2>> building_outlines;
 };
 
 struct PlotOptions {
@@ -72,6 +74,7 @@ struct PlotOptions {
 namespace plot_colour {
 inline const cv::Scalar kBackground(250, 250, 250);
 inline const cv::Scalar kBuilding(200, 200, 200);
+inline const cv::Scalar kBuildingOutline(150, 150, 150);
 inline const cv::Scalar kGrid(225, 215, 205);
 inline const cv::Scalar kText(30, 30, 30);
 inline const cv::Scalar kTruth(0, 150, 0);       // green
@@ -136,7 +139,11 @@ std::vector<PoseRecord> ReadPosesForPlots(const std::string& path, std::vector<s
 NamedPath ReadExtraPath(const std::string& name, const std::string& path);
 
 // The building triangles of a cadastral OBJ, projected to the ground plane.
-std::vector<std::array<Vec2, 3>> ReadBuildingFootprints(const std::string& obj_path);
+// outlines (optional): the roof edges that belong to a single upward-facing
+// triangle, i.e. the eaves (ridges and roof diagonals are shared), matched by
+// their ground coordinates to the millimetre.
+std::vector<std::array<Vec2, 3>> ReadBuildingFootprints(const std::string& obj_path,
+                                                        std::vector<std::array<Vec2, 2>>* outlines = nullptr);
 
 // Loads a dataset's flight for the pictures: dataset.json (crs), the ground
 // truth, frames.csv, model/cadastral.obj and poses.csv. A missing optional

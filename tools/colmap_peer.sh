@@ -65,7 +65,7 @@ FLIGHT_DIR="$DATASET/flights/$FLIGHT"
 
 LOG="$CW/colmap.log"
 if [ "$REUSE" = 1 ] && [ -f "$CW/database_model.db" ] && [ -d "$CW/sparse/triangulated" ]; then
-  rm -rf "$CW/sparse/registered" "$CW/sparse/registered_txt" "$CW/database.db"
+  rm -rf "$CW/sparse/registered" "$CW/sparse/registered_txt" "$CW/database.db" "$CW/images/query"
   cp "$CW/database_model.db" "$CW/database.db"
 else
   REUSE=0
@@ -88,9 +88,9 @@ FIXED=(--Mapper.ba_refine_focal_length 0 --Mapper.ba_refine_principal_point 0 --
 
 # ---- the model: cutouts with known poses, triangulated -----------------------
 T0=$(now); cpu C0
-if [ "$REUSE" = 0 ]; then
 "$BIN/mavloc-colmap-export" prepare --db "$TILE" --work "$WORK" --flight "$FLIGHT_DIR" --out "$CW" \
   --pairs-per-frame "$PAIRS" --db-radius-m "$RADIUS"
+if [ "$REUSE" = 0 ]; then
 run feature_extractor --database_path "$CW/database.db" --image_path "$CW/images" \
   --image_list_path "$CW/db_list.txt" --ImageReader.camera_model PINHOLE --ImageReader.single_camera 1 \
   --ImageReader.camera_params "$(cat "$CW/db_camera.txt")" "${SIFT_X[@]}"

@@ -549,6 +549,35 @@ TEST(EvalPlotsRobust, MissingPosesFileIsOneClearError) {
   EXPECT_FALSE(fs::exists(dir.File("plots/flight_00_topview.png")));
 }
 
+TEST(EvalPlotsProgram, WritesPlotsWithAnExtraPathAndRefusesABadSpec) {
+  const fs::path bin = fs::path(MAVLOC_BIN_DIR) / "mavloc-eval";
+  if (!fs::exists(bin)) GTEST_SKIP() << "mavloc-eval not built";
+  ScratchDir dir("eval_plots_program");
+  const std::string poses = MakeDataset(dir.path() / "ds");
+  std::string csv = "frame_id,E,N\n";
+  for (int i = 0; i < kFrames; i += 2) {
+    const Vec3 p = TruthAt(i).world_from_cam.position;
+    csv += std::to_string(i) + "," + std::to_string(p.x()) + "," + std::to_string(p.y() - 3) + "\n";
+  }
+  mavloc::testing::WriteText(dir.File("vo.csv"), csv);
+  const std::string base = bin.string() + " --dataset " + (dir.path() / "ds").string() + " --flight flight_00 --poses " +
+                           poses + " --plots " + dir.File("plots");
+  // The strict metrics reader refuses the NaN covariance after the plots are
+  // written: exit status 1, every picture there.
+  const int rc = std::system((base + " --extra-path 'pure VO=" + dir.File("vo.csv") + "' > " + dir.File("out.txt") +
+                              " 2> " + dir.File("err.txt"))
+                                 .c_str());
+  ASSERT_TRUE(WIFEXITED(rc));
+  EXPECT_EQ(WEXITSTATUS(rc), 1) << mavloc::testing::ReadText(dir.File("err.txt"));
+  for (const char* f : {"flight_00_topview.png", "flight_00_enu.png", "flight_00_ellipses.png", "flight_00_paths.geojson"})
+    EXPECT_TRUE(fs::exists(dir.File(std::string("plots/") + f))) << f;
+  EXPECT_NE(mavloc::testing::ReadText(dir.File("plots/flight_00_paths.geojson")).find("pure VO"), std::string::npos);
+  const int bad = std::system((base + " --extra-path novalue 2> " + dir.File("err2.txt")).c_str());
+  ASSERT_TRUE(WIFEXITED(bad));
+  EXPECT_EQ(WEXITSTATUS(bad), 2);
+  EXPECT_NE(mavloc::testing::ReadText(dir.File("err2.txt")).find("NAME=FILE.csv"), std::string::npos);
+}
+
 TEST(EvalPlotsEllipse, AxesAndAzimuthOfRandomCovariances) {
   const uint64_t seed = mavloc::testing::TestSeed();
   MAVLOC_SEED_TRACE(seed);

@@ -17,6 +17,8 @@ const char* StageName(Stage stage) {
     case Stage::kPose: return "pose";
     case Stage::kCovariance: return "covariance";
     case Stage::kOutput: return "output";
+    case Stage::kOdometry: return "odometry";
+    case Stage::kTracking: return "tracking";
     case Stage::kTotal: return "total";
     case Stage::kCount: break;
   }

@@ -45,6 +45,8 @@ enum class Stage : uint8_t {
   kPose,         // 2D-3D, LO-RANSAC, refinement
   kCovariance,   // Monte Carlo + analytic covariance
   kOutput,       // plausibility, geodesy, poses.csv row
+  kOdometry,     // frame-to-frame matching + five-point VO (runtime/odometry.h)
+  kTracking,     // filter prediction and updates, tracked pose (runtime/tracker.h)
   kTotal,        // wall time of the frame, capture to row
   kCount
 };

@@ -136,13 +136,18 @@ int main(int argc, char** argv) {
     po.ring_slots = profile.ring_slots;
     po.verbose = verbose;
     TimingCounters counters;
-    const PipelineStats stats = RunPipeline(*source, front, localizer, sink, profile, po, &counters);
+    std::unique_ptr<TrackingStage> tracking;
+    if (profile.tracking)
+      tracking = std::make_unique<TrackingStage>(profile, *camera, localizer.undistorted(), localizer.geodesy());
+    const PipelineStats stats = RunPipeline(*source, front, localizer, sink, profile, po, &counters, tracking.get());
     sink.Close();
 
     std::fprintf(stderr, "mavloc-localize: %lld frames in %.2f s ->", stats.frames, stats.wall_s);
     for (int s = 0; s < 8; ++s)
       if (stats.by_status[s] > 0)
         std::fprintf(stderr, " %s %lld", ToString(static_cast<PoseStatus>(s)), stats.by_status[s]);
+    if (tracking)
+      std::fprintf(stderr, " (source global %lld, tracked %lld)", stats.by_source[1], stats.by_source[2]);
     std::fprintf(stderr, "\nmavloc-localize: wrote %s (%zu rows)\n", out.c_str(), sink.rows());
     std::printf("%s", counters.Table().c_str());
     return 0;

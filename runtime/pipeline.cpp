@@ -15,14 +15,17 @@ namespace {
 class Emitter {
  public:
   Emitter(Localizer& localizer, PosesSink& sink, const PipelineOptions& options, TimingCounters* counters,
-          PipelineStats* stats)
-      : localizer_(localizer), sink_(sink), options_(options), counters_(counters), stats_(stats) {
+          PipelineStats* stats, TrackingStage* tracking)
+      : localizer_(localizer), sink_(sink), options_(options), counters_(counters), stats_(stats),
+        tracking_(tracking) {
     Localizer::PrepareRecord(&record_);
   }
 
   void Emit(const PreparedFrame& frame) {
     StageTimes times = frame.times;
+    if (tracking_) tracking_->RunOdometry(frame, &times);
     localizer_.Solve(frame, &record_, &times);
+    if (tracking_) tracking_->Fuse(frame, &record_, &times);
     StageClock clock;
     if (sink_.Write(record_))
       ++stats_->rows_written;
@@ -33,6 +36,7 @@ class Emitter {
     counters_->Add(times);
     ++stats_->frames;
     ++stats_->by_status[static_cast<int>(record_.status)];
+    ++stats_->by_source[static_cast<int>(record_.source)];
     if (record_.status == PoseStatus::kBadFrame) {
       if (logged_ < options_.max_logged_messages)
         std::fprintf(stderr, "mavloc-localize: bad frame %lld: %s\n", frame.frame_id, frame.message.c_str());
@@ -45,6 +49,14 @@ class Emitter {
       std::fprintf(stderr, "frame %lld: %s prior=%s cand=%d matches=%d verified=%d inliers=%d %s%.1f ms\n",
                    frame.frame_id, ToString(record_.status), PriorKindName(i.prior), i.candidates, i.matches,
                    i.verified, i.inliers, i.deadline_hit ? "deadline " : "", record_.ms);
+      if (tracking_) {
+        const OdometryInfo& vo = tracking_->odometry_info();
+        const Tracker& tr = tracking_->tracker();
+        std::fprintf(stderr, "  vo: %s matches=%d inliers=%d shared=%d chain=%d step_ratio=%.3f; track: %s%s%s scale=%.3f\n",
+                     ToString(vo.status), vo.matches, vo.inliers, vo.shared_points, vo.chain_kept ? 1 : 0,
+                     vo.step_ratio, ToString(tr.state()), tracking_->last_had_fix() ? " fix=" : "",
+                     tracking_->last_had_fix() ? ToString(tracking_->last_fix_decision()) : "", tr.scale());
+      }
     }
   }
 
@@ -54,6 +66,7 @@ class Emitter {
   const PipelineOptions& options_;
   TimingCounters* counters_;
   PipelineStats* stats_;
+  TrackingStage* tracking_;
   PoseRecord record_;
   int logged_ = 0;
 };
@@ -82,10 +95,11 @@ class IndexQueue {
 }  // namespace
 
 PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& localizer, PosesSink& sink,
-                          const RuntimeProfile& profile, const PipelineOptions& options, TimingCounters* counters) {
+                          const RuntimeProfile& profile, const PipelineOptions& options, TimingCounters* counters,
+                          TrackingStage* tracking) {
   PipelineStats stats;
   const SteadyClock::time_point start = SteadyClock::now();
-  Emitter emitter(localizer, sink, options, counters, &stats);
+  Emitter emitter(localizer, sink, options, counters, &stats, tracking);
   Frame frame;
 
   if (options.threads <= 1) {

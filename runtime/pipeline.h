@@ -26,6 +26,7 @@
 #include "runtime/budget.h"
 #include "runtime/frame_source.h"
 #include "runtime/localizer.h"
+#include "runtime/odometry.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
 
@@ -34,6 +35,7 @@ namespace mavloc {
 struct PipelineStats {
   long long frames = 0;
   long long by_status[8] = {};  // indexed by PoseStatus
+  long long by_source[3] = {};  // indexed by PoseSource (none, global, tracked)
   long long rows_written = 0;
   long long write_errors = 0;
   double wall_s = 0;
@@ -48,7 +50,10 @@ struct PipelineOptions {
 
 // Runs until the source ends. The caller closes the sink. Throws only for
 // errors that stop the whole run (none per frame).
+// tracking (nullable): visual odometry before Solve() and the filter after
+// it, in input order on the solver thread (runtime/odometry.h).
 PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& localizer, PosesSink& sink,
-                          const RuntimeProfile& profile, const PipelineOptions& options, TimingCounters* counters);
+                          const RuntimeProfile& profile, const PipelineOptions& options, TimingCounters* counters,
+                          TrackingStage* tracking = nullptr);
 
 }  // namespace mavloc

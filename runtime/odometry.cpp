@@ -1,0 +1,264 @@
+#include "runtime/odometry.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "runtime/localizer.h"
+
+namespace mavloc {
+namespace {
+
+constexpr float kNoDepth = std::numeric_limits<float>::quiet_NaN();
+
+// The VO's own stream, distinct from the Localizer's (seed, frame_id) one.
+uint64_t OdometrySeed(uint64_t seed, long long frame_id) {
+  uint64_t s = (seed + 0x5851F42D4C957F2Dull) ^ (static_cast<uint64_t>(frame_id) * 0x9E3779B97F4A7C15ull);
+  RandomU64(s);
+  return s;
+}
+
+MatcherOptions OdometryMatcherOptions(const OdometryOptions& o, int capacity) {
+  MatcherOptions m;
+  m.descriptor_bytes = kDescriptorStrideBytes;  // padding is zero on both sides: any feature type
+  m.ratio = o.match_ratio;
+  m.mutual_check = true;
+  m.max_distance_bits = o.match_max_distance_bits;
+  m.max_query = std::max(1, capacity);
+  m.max_db_per_cutout = std::max(1, capacity);
+  return m;
+}
+
+}  // namespace
+
+std::string OdometryOptions::Check() const {
+  if (!(match_ratio > 0 && match_ratio <= 1)) return "vo match_ratio must be in (0, 1]";
+  if (match_max_distance_bits < 1) return "vo match_max_distance_bits must be >= 1";
+  if (!(max_flow_px > 0)) return "vo max_flow_px must be > 0";
+  if (min_matches < 5) return "vo min_matches must be >= 5";
+  if (!(max_frame_gap_s > 0)) return "vo max_frame_gap_s must be > 0";
+  if (min_shared_points < 3) return "vo min_shared_points must be >= 3";
+  if (!(max_step_ratio > 1)) return "vo max_step_ratio must be > 1";
+  if (!(chain_break_relative_sigma >= 0)) return "vo chain_break_relative_sigma must be >= 0";
+  const std::string r = relative.Check();
+  return r.empty() ? r : "vo " + r;
+}
+
+FrameOdometry::FrameOdometry(int max_keypoints, const PinholeCamera& undistorted, const OdometryOptions& options)
+    : options_(options),
+      camera_(undistorted),
+      capacity_(std::max(1, max_keypoints)),
+      matcher_(OdometryMatcherOptions(options, capacity_)),
+      estimator_(capacity_),
+      previous_(capacity_),
+      previous_xy_(2 * static_cast<size_t>(capacity_)),
+      previous_depth_(capacity_, kNoDepth),
+      current_depth_(capacity_, kNoDepth),
+      matches_(capacity_),
+      x1_(capacity_),
+      x2_(capacity_),
+      match_query_(capacity_),
+      match_db_(capacity_),
+      inlier_mask_(capacity_),
+      ratios_(capacity_) {
+  options_.relative.focal_px = 0.5 * (camera_.fx + camera_.fy);
+}
+
+void FrameOdometry::Reset() {
+  have_previous_ = false;
+  previous_depths_valid_ = false;
+}
+
+VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, SteadyTime deadline, uint64_t& rng) {
+  info_ = OdometryInfo{};
+  VoIncrement vo;
+  const int n_cur = std::min(features.size(), capacity_);
+  std::fill(current_depth_.begin(), current_depth_.begin() + n_cur, kNoDepth);
+  bool depths_valid_next = false;
+  const double dt = t_s - previous_t_s_;
+  const bool usable = have_previous_ && dt >= 0 && dt <= options_.max_frame_gap_s && previous_.size() >= 5 &&
+                      n_cur >= 5 && previous_.type() == features.type();
+  if (usable) {
+    DescriptorSpan span;
+    span.data = previous_.descriptors();
+    span.count = previous_.size();
+    span.stride_bytes = kDescriptorStrideBytes;
+    span.xy = previous_xy_.data();
+    const MatchReport mr = matcher_.Match(features.descriptors(), n_cur, kDescriptorStrideBytes, &span, 1,
+                                          matches_.data(), capacity_, deadline);
+    const Keypoint* cur = features.keypoints();
+    const Keypoint* prev = previous_.keypoints();
+    const double max_flow2 = options_.max_flow_px * options_.max_flow_px;
+    int m = 0;
+    for (int k = 0; k < mr.matches; ++k) {
+      const DescriptorMatch& dm = matches_[static_cast<size_t>(k)];
+      const Keypoint& a = prev[dm.db];
+      const Keypoint& b = cur[dm.query];
+      const double fx = b.x - a.x, fy = b.y - a.y;
+      if (fx * fx + fy * fy > max_flow2) continue;
+      x1_[static_cast<size_t>(m)] = Vec2((a.x - camera_.cx) / camera_.fx, (a.y - camera_.cy) / camera_.fy);
+      x2_[static_cast<size_t>(m)] = Vec2((b.x - camera_.cx) / camera_.fx, (b.y - camera_.cy) / camera_.fy);
+      match_query_[static_cast<size_t>(m)] = dm.query;
+      match_db_[static_cast<size_t>(m)] = dm.db;
+      ++m;
+    }
+    info_.matches = m;
+    if (m >= options_.min_matches) {
+      const RelativePoseResult res =
+          estimator_.Estimate(x1_.data(), x2_.data(), m, options_.relative, deadline, rng, inlier_mask_.data());
+      info_.status = res.status;
+      info_.inliers = res.num_inliers;
+      if (res.status == RelativePoseStatus::kOk) {
+        const Mat3& R = res.motion.rotation;
+        const Vec3& t = res.motion.translation;
+        int shared = 0;
+        for (int i = 0; i < m; ++i) {
+          if (!inlier_mask_[static_cast<size_t>(i)]) continue;
+          double d1 = 0, d2 = 0;
+          const Vec3 h1(x1_[static_cast<size_t>(i)].x(), x1_[static_cast<size_t>(i)].y(), 1.0);
+          const Vec3 h2(x2_[static_cast<size_t>(i)].x(), x2_[static_cast<size_t>(i)].y(), 1.0);
+          if (!TriangulateDepths(R, t, h1, h2, &d1, &d2) || !(d1 > 0) || !(d2 > 0)) continue;
+          current_depth_[static_cast<size_t>(match_query_[static_cast<size_t>(i)])] = static_cast<float>(d2);
+          const float before = previous_depth_[static_cast<size_t>(match_db_[static_cast<size_t>(i)])];
+          if (previous_depths_valid_ && std::isfinite(before)) ratios_[static_cast<size_t>(shared++)] = before / static_cast<float>(d1);
+        }
+        info_.shared_points = shared;
+        double ratio = 1, rel_var = options_.chain_break_relative_sigma * options_.chain_break_relative_sigma;
+        bool kept = false;
+        if (shared >= options_.min_shared_points) {
+          float* r = ratios_.data();
+          std::nth_element(r, r + shared / 2, r + shared);
+          const double med = r[shared / 2];
+          if (med >= 1.0 / options_.max_step_ratio && med <= options_.max_step_ratio) {
+            for (int i = 0; i < shared; ++i) r[i] = std::abs(r[i] - static_cast<float>(med));
+            std::nth_element(r, r + shared / 2, r + shared);
+            const double mad = r[shared / 2];
+            const double rel_sigma = 1.4826 * mad / med / std::sqrt(static_cast<double>(shared));
+            ratio = med;
+            rel_var = rel_sigma * rel_sigma + 0.02 * 0.02;
+            kept = true;
+          }
+        }
+        double step = previous_step_vo_ * ratio;
+        if (!kept && previous_step_dt_s_ > 0 && dt > 0) step = previous_step_vo_ * dt / previous_step_dt_s_;
+        info_.chain_kept = kept;
+        info_.step_ratio = step / previous_step_vo_;
+        vo.rotation_valid = true;
+        vo.translation_valid = true;
+        vo.cam2_from_cam1 = R;
+        const Vec3 c = -(R.transpose() * t);
+        vo.cam2_in_cam1 = step * c;
+        if (res.covariance_valid) {
+          vo.rotation_covariance = res.covariance.topLeftCorner<3, 3>();
+          vo.cam2_in_cam1_covariance = step * step * (R.transpose() * res.translation_covariance * R);
+        } else {
+          const double r = DegToRad(0.5);
+          vo.rotation_covariance = r * r * Mat3::Identity();
+          vo.cam2_in_cam1_covariance = 0.01 * step * step * Mat3::Identity();
+        }
+        vo.scale_relative_variance = rel_var;
+        previous_step_vo_ = step;
+        previous_step_dt_s_ = dt;
+        depths_valid_next = true;
+      } else if (res.status == RelativePoseStatus::kNoParallax) {
+        vo.rotation_valid = true;
+        vo.cam2_from_cam1 = res.motion.rotation;
+        if (res.covariance_valid) vo.rotation_covariance = res.covariance.topLeftCorner<3, 3>();
+      }
+    }
+  }
+
+  // This frame becomes the previous one.
+  previous_.Clear(features.type());
+  const Keypoint* kp = features.keypoints();
+  for (int i = 0; i < n_cur; ++i) {
+    previous_.Push(kp[i], features.descriptor(i), kDescriptorStrideBytes);
+    previous_xy_[2 * static_cast<size_t>(i)] = kp[i].x;
+    previous_xy_[2 * static_cast<size_t>(i) + 1] = kp[i].y;
+  }
+  std::swap(previous_depth_, current_depth_);
+  previous_depths_valid_ = depths_valid_next;
+  previous_t_s_ = t_s;
+  have_previous_ = true;
+  return vo;
+}
+
+TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& p) {
+  TrackerOptions o;
+  o.gate_chi2 = p.tracker_gate_chi2;
+  o.max_rejected_streak = p.tracker_max_rejected_streak;
+  o.max_gap_s = p.tracker_max_gap_s;
+  o.max_position_sigma_m = p.tracker_max_position_sigma_m;
+  o.init_min_baseline_m = p.tracker_init_min_baseline_m;
+  o.mag_noise_deg = p.tracker_mag_noise_deg;
+  o.mag_bias_sigma_deg = p.tracker_mag_bias_sigma_deg;
+  return o;
+}
+
+OdometryOptions OdometryOptionsFromProfile(const RuntimeProfile& p) {
+  OdometryOptions o;
+  o.relative.max_error_px = p.vo_max_error_px;
+  // The threshold is taken as 3 sigma of the Sampson residual: the
+  // Jacobian covariance is consistent then (tests/tracking_test.cpp).
+  o.relative.sigma_px = p.vo_max_error_px / 3.0;
+  o.relative.ransac.max_iterations = p.vo_max_ransac_iterations;
+  o.relative.ransac.min_iterations = std::min(o.relative.ransac.min_iterations, p.vo_max_ransac_iterations);
+  o.relative.ransac.confidence = 0.99;
+  o.relative.min_inliers = p.vo_min_inliers;
+  o.min_matches = std::max(p.vo_min_inliers, 5);
+  return o;
+}
+
+TrackingStage::TrackingStage(const RuntimeProfile& profile, const CameraInfo& camera,
+                             const PinholeCamera& undistorted, const Geodesy& geodesy)
+    : seed_(profile.seed),
+      geodesy_(geodesy),
+      odometry_(profile.max_keypoints, undistorted, OdometryOptionsFromProfile(profile)),
+      tracker_(TrackerOptionsFromProfile(profile), camera.body_from_cam) {}
+
+void TrackingStage::RunOdometry(const PreparedFrame& frame, StageTimes* times) {
+  StageClock clock;
+  vo_ = VoIncrement{};
+  vo_ran_ = true;
+  if (frame.bad || frame.over_budget || frame.features.size() == 0) {
+    odometry_.Reset();
+  } else {
+    uint64_t rng = OdometrySeed(seed_, frame.frame_id);
+    vo_ = odometry_.Process(frame.features, frame.t_s, frame.deadline.at, rng);
+  }
+  clock.Lap(times, Stage::kOdometry);
+}
+
+void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTimes* times) {
+  StageClock clock;
+  if (!vo_ran_) vo_ = VoIncrement{};
+  vo_ran_ = false;
+  tracker_.Predict(frame.t_s, vo_);
+  last_had_fix_ = record->status == PoseStatus::kOk && record->source == PoseSource::kGlobal && record->has_pose;
+  last_decision_ = FixDecision::kPending;
+  if (last_had_fix_) last_decision_ = tracker_.UpdateFix(record->world_from_cam, record->covariance);
+  if (frame.mag_yaw_deg) tracker_.UpdateMagnetometer(*frame.mag_yaw_deg);
+  if (tracker_.tracking()) {
+    const bool applied =
+        last_had_fix_ && (last_decision_ == FixDecision::kAccepted || last_decision_ == FixDecision::kInitialised);
+    const Pose pose = tracker_.world_from_cam();
+    record->has_pose = true;
+    record->status = PoseStatus::kOk;
+    record->source = applied ? PoseSource::kGlobal : PoseSource::kTracked;
+    record->world_from_cam = pose;
+    const Vec3 llh = geodesy_.Wgs84FromWorld(pose.position);
+    record->lat_deg = llh.x();
+    record->lon_deg = llh.y();
+    record->yaw_deg = WrapDeg180(tracker_.yaw_deg());
+    record->covariance = tracker_.EnuYawCovariance();
+    if (!applied) {
+      record->inliers = 0;
+      record->cutout.clear();
+    }
+  }
+  const double before = (*times)[Stage::kTracking];
+  clock.Lap(times, Stage::kTracking);
+  record->ms += (*times)[Stage::kTracking] - before;
+}
+
+}  // namespace mavloc

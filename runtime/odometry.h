@@ -1,0 +1,137 @@
+// Monocular visual odometry between consecutive frames, on the features the
+// front end already extracted (runtime/features.h), and the tracking stage
+// of the runtime pipeline that feeds it, with the global fixes, into the
+// filter of runtime/tracker.h.
+//
+// FrameOdometry, per frame: Hamming matching of this frame's descriptors
+// against the previous frame's (runtime/matcher.h: mutual, ratio test,
+// displacement limit), the five-point relative pose in LO-RANSAC
+// (runtime/relative_pose.h), and one consistent VO unit along the frames:
+// every inlier is triangulated, and the depths in the previous frame from
+// the previous pair and from this pair (each with a unit baseline) give the
+// ratio of the two step lengths (median over the points seen in all three
+// frames). Where that chain breaks (too few shared points, no parallax, a
+// failed frame) the step length is carried over by constant speed and its
+// uncertainty goes into the filter's scale noise.
+//
+// TrackingStage, per frame after Localizer::Solve: VO, Tracker::Predict, the
+// global fix (if the Localizer gave one) and the magnetometer heading, then
+// the frame's PoseRecord rewritten with the filter's pose and covariance
+// (source tracked, or global where a fix was just applied).
+//
+// Allocation-free after construction (buffers sized from max_keypoints),
+// deterministic (the RNG of a frame comes from (seed, frame_id)), deadline-
+// aware (the RANSAC stops at the frame's deadline with its best model).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "common/camera.h"
+#include "common/dataset_io.h"
+#include "common/geodesy.h"
+#include "runtime/budget.h"
+#include "runtime/features.h"
+#include "runtime/matcher.h"
+#include "runtime/profile.h"
+#include "runtime/relative_pose.h"
+#include "runtime/tracker.h"
+
+namespace mavloc {
+
+struct PreparedFrame;
+
+struct OdometryOptions {
+  RelativePoseOptions relative;     // focal_px is set from the camera
+  float match_ratio = 0.8f;
+  int match_max_distance_bits = 50;
+  double max_flow_px = 200;         // matches moving farther between frames are dropped
+  int min_matches = 20;             // fewer: no VO for this frame
+  double max_frame_gap_s = 2.0;     // an older previous frame is not used
+  int min_shared_points = 8;        // three-view step-length ratio needs this many
+  double max_step_ratio = 4.0;      // ratios outside [1/r, r] break the chain
+  double chain_break_relative_sigma = 0.3;  // step-length uncertainty when carried over
+
+  std::string Check() const;
+};
+
+// What the last Process() did, for logs and tests.
+struct OdometryInfo {
+  int matches = 0;
+  int inliers = 0;
+  int shared_points = 0;  // used for the step-length ratio
+  bool chain_kept = false;
+  double step_ratio = 1;  // this step's length / the previous step's
+  RelativePoseStatus status = RelativePoseStatus::kFailed;
+};
+
+class FrameOdometry {
+ public:
+  // undistorted: the pinhole of the features' pixels.
+  FrameOdometry(int max_keypoints, const PinholeCamera& undistorted, const OdometryOptions& options);
+
+  // The VO from the previous frame to this one (invalid for the first), then
+  // this frame becomes the previous. Never allocates, never throws.
+  VoIncrement Process(const FeatureSet& features, double t_s, SteadyTime deadline, uint64_t& rng);
+  // Forgets the previous frame (the next Process() gives no VO).
+  void Reset();
+
+  const OdometryInfo& last_info() const { return info_; }
+
+ private:
+  OdometryOptions options_;
+  PinholeCamera camera_;
+  int capacity_;
+  Matcher matcher_;
+  RelativePoseEstimator estimator_;
+  FeatureSet previous_;
+  bool have_previous_ = false;
+  bool previous_depths_valid_ = false;
+  double previous_t_s_ = 0;
+  double previous_step_vo_ = 1;      // length of the previous step in VO units
+  double previous_step_dt_s_ = 0;
+  std::vector<float> previous_xy_;      // keypoints of previous_, x0 y0 x1 y1 ...
+  std::vector<float> previous_depth_;   // depth of previous_'s features in its frame, units of the previous step; NaN: none
+  std::vector<float> current_depth_;
+  std::vector<DescriptorMatch> matches_;
+  std::vector<Vec2> x1_, x2_;
+  std::vector<int32_t> match_query_, match_db_;
+  std::vector<uint8_t> inlier_mask_;
+  std::vector<float> ratios_;
+  OdometryInfo info_;
+};
+
+// The filter options from the profile's tracker fields.
+TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& profile);
+OdometryOptions OdometryOptionsFromProfile(const RuntimeProfile& profile);
+
+class TrackingStage {
+ public:
+  TrackingStage(const RuntimeProfile& profile, const CameraInfo& camera, const PinholeCamera& undistorted,
+                const Geodesy& geodesy);
+
+  // Visual odometry of the frame (stage kOdometry). Call before or after
+  // Localizer::Solve, once per frame, in input order.
+  void RunOdometry(const PreparedFrame& frame, StageTimes* times);
+  // Fuses the frame's VO, its fix in *record (if status ok, source global)
+  // and its magnetometer heading; rewrites *record once tracking (stage kTracking).
+  void Fuse(const PreparedFrame& frame, PoseRecord* record, StageTimes* times);
+
+  const Tracker& tracker() const { return tracker_; }
+  const OdometryInfo& odometry_info() const { return odometry_.last_info(); }
+  FixDecision last_fix_decision() const { return last_decision_; }
+  bool last_had_fix() const { return last_had_fix_; }
+
+ private:
+  uint64_t seed_;
+  const Geodesy& geodesy_;
+  FrameOdometry odometry_;
+  Tracker tracker_;
+  VoIncrement vo_;
+  bool vo_ran_ = false;
+  FixDecision last_decision_ = FixDecision::kPending;
+  bool last_had_fix_ = false;
+};
+
+}  // namespace mavloc

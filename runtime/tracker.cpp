@@ -1,0 +1,302 @@
+#include "runtime/tracker.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+
+namespace mavloc {
+namespace {
+
+double WrapRad(double a) {
+  a = std::fmod(a + kPi, 2 * kPi);
+  if (a < 0) a += 2 * kPi;
+  return a - kPi;
+}
+
+// (m, deg) covariance -> (m, rad) and back.
+Mat4 CovDegToRad(const Mat4& c) {
+  Eigen::Vector4d s(1, 1, 1, 1.0 / kDegPerRad);
+  return s.asDiagonal() * c * s.asDiagonal();
+}
+
+bool PositiveDefinite(const Mat4& c) {
+  if (!c.allFinite()) return false;
+  const Eigen::LLT<Mat4> llt(c);
+  return llt.info() == Eigen::Success;
+}
+
+}  // namespace
+
+const char* ToString(TrackState s) {
+  switch (s) {
+    case TrackState::kWaiting: return "waiting";
+    case TrackState::kInitialising: return "initialising";
+    case TrackState::kTracking: return "tracking";
+  }
+  return "?";
+}
+
+const char* ToString(FixDecision d) {
+  switch (d) {
+    case FixDecision::kAccepted: return "accepted";
+    case FixDecision::kRejected: return "rejected";
+    case FixDecision::kInitialised: return "initialised";
+    case FixDecision::kPending: return "pending";
+  }
+  return "?";
+}
+
+std::string TrackerOptions::Check() const {
+  if (!(gate_chi2 > 0) || !(mag_gate_chi2 > 0)) return "tracker gates must be > 0";
+  if (max_rejected_streak < 1) return "tracker max_rejected_streak must be >= 1";
+  if (!(max_gap_s > 0)) return "tracker max_gap_s must be > 0";
+  if (!(max_position_sigma_m > 0)) return "tracker max_position_sigma_m must be > 0";
+  if (!(init_min_baseline_m > 0)) return "tracker init_min_baseline_m must be > 0";
+  if (!(init_max_direction_diff_deg > 0 && init_max_direction_diff_deg <= 180))
+    return "tracker init_max_direction_diff_deg must be in (0, 180]";
+  if (!(init_max_span_s > 0)) return "tracker init_max_span_s must be > 0";
+  if (!(reinit_scale_inflation >= 1)) return "tracker reinit_scale_inflation must be >= 1";
+  const double noises[] = {init_scale_extra_sigma,  mag_noise_deg,         mag_bias_sigma_deg,
+                           mag_bias_walk_deg_per_sqrt_s, position_walk_m_per_sqrt_s, yaw_walk_deg_per_sqrt_s,
+                           scale_walk_per_sqrt_s,   vo_step_sigma,         vo_yaw_sigma_deg,
+                           no_vo_speed_sigma_m_per_s, no_vo_yaw_rate_sigma_deg_per_s};
+  for (double v : noises)
+    if (!(v >= 0) || !std::isfinite(v)) return "tracker noise parameters must be finite and >= 0";
+  if (!(mag_noise_deg > 0)) return "tracker mag_noise_deg must be > 0";
+  return {};
+}
+
+Tracker::Tracker(const TrackerOptions& options, const Mat3& body_from_cam)
+    : o_(options), body_from_cam_(body_from_cam) {}
+
+Pose Tracker::world_from_cam() const {
+  YawPitchRoll ypr;
+  ypr.yaw_deg = RadToDeg(x_(3));
+  ypr.pitch_deg = pitch_deg_;
+  ypr.roll_deg = roll_deg_;
+  Pose p;
+  p.world_from_cam = WorldFromBody(ypr) * body_from_cam_;
+  p.position = x_.head<3>();
+  return p;
+}
+
+Mat4 Tracker::EnuYawCovariance() const {
+  Eigen::Vector4d s(1, 1, 1, kDegPerRad);
+  return s.asDiagonal() * P_.topLeftCorner<4, 4>() * s.asDiagonal();
+}
+
+void Tracker::Lose() {
+  if (state_ == TrackState::kTracking) {
+    have_scale_ = x_(4) > 0;
+    scale_ = x_(4);
+    scale_var_ = P_(4, 4);
+  }
+  state_ = TrackState::kWaiting;
+  rejected_streak_ = 0;
+}
+
+void Tracker::CheckLoss() {
+  if (state_ != TrackState::kTracking) return;
+  if (t_s_ - last_fix_t_s_ > o_.max_gap_s || !(x_(4) > 0) || !P_.allFinite()) return Lose();
+  const Eigen::SelfAdjointEigenSolver<Mat3> eig(P_.topLeftCorner<3, 3>(), Eigen::EigenvaluesOnly);
+  if (!(eig.eigenvalues().maxCoeff() <= o_.max_position_sigma_m * o_.max_position_sigma_m)) Lose();
+}
+
+void Tracker::StartTrack(const Pose& pose, const Mat4& cov_rad, double scale, double scale_var) {
+  const YawPitchRoll ypr = YawPitchRollFromWorldFromBody(pose.world_from_cam * body_from_cam_.transpose());
+  x_.head<3>() = pose.position;
+  x_(3) = DegToRad(ypr.yaw_deg);
+  x_(4) = scale;
+  // The bias estimate survives a loss (it is constant per flight).
+  if (!bias_known_) x_(5) = 0;
+  else x_(5) = bias_rad_;
+  pitch_deg_ = ypr.pitch_deg;
+  roll_deg_ = ypr.roll_deg;
+  P_.setZero();
+  P_.topLeftCorner<4, 4>() = cov_rad;
+  P_(4, 4) = scale_var;
+  const double bias_sigma = DegToRad(o_.mag_bias_sigma_deg);
+  P_(5, 5) = bias_known_ ? std::max(bias_var_, 1e-8) : bias_sigma * bias_sigma;
+  state_ = TrackState::kTracking;
+  last_fix_t_s_ = t_s_;
+  rejected_streak_ = 0;
+  have_scale_ = true;
+  scale_ = scale;
+  scale_var_ = scale_var;
+}
+
+void Tracker::Predict(double t_s, const VoIncrement& vo) {
+  double dt = have_time_ ? t_s - t_s_ : 0.0;
+  if (!(dt >= 0)) dt = 0;
+  t_s_ = t_s;
+  have_time_ = true;
+
+  if (state_ == TrackState::kInitialising) {
+    if (vo.translation_valid) {
+      const Vec3 v = init_world_from_cam_ * vo.cam2_in_cam1;
+      init_vo_path_ += v;
+      const Vec3 u = v.norm() > 0 ? Vec3(v / v.norm()) : Vec3::Zero();
+      init_vo_var_ += u.dot(init_world_from_cam_ * vo.cam2_in_cam1_covariance * init_world_from_cam_.transpose() * u) +
+                      o_.vo_step_sigma * o_.vo_step_sigma * v.squaredNorm() +
+                      vo.scale_relative_variance * init_vo_path_.squaredNorm();
+    } else if (!vo.rotation_valid) {
+      init_vo_broken_ = true;  // the path between the fixes is unknown
+    }
+    if (vo.rotation_valid) init_world_from_cam_ = init_world_from_cam_ * vo.cam2_from_cam1.transpose();
+    return;
+  }
+  if (state_ != TrackState::kTracking) return;
+
+  const Mat3 W = world_from_cam().world_from_cam;
+  Mat6 F = Mat6::Identity();
+  Mat6 Q = Mat6::Zero();
+  const double s = x_(4);
+  if (vo.rotation_valid) {
+    const Mat3 W_new = W * vo.cam2_from_cam1.transpose();
+    const YawPitchRoll ypr = YawPitchRollFromWorldFromBody(W_new * body_from_cam_.transpose());
+    x_(3) = WrapRad(x_(3) + WrapRad(DegToRad(ypr.yaw_deg) - x_(3)));
+    pitch_deg_ = ypr.pitch_deg;
+    roll_deg_ = ypr.roll_deg;
+    // omega perturbs camera 1: the world rotation vector is -W omega, and
+    // yaw (clockwise) changes by its Up component.
+    const Vec3 g = W.transpose() * Vec3::UnitZ();
+    const double vo_yaw = DegToRad(o_.vo_yaw_sigma_deg);
+    Q(3, 3) += g.dot(vo.rotation_covariance * g) + vo_yaw * vo_yaw;
+  } else {
+    const double r = DegToRad(o_.no_vo_yaw_rate_sigma_deg_per_s) * dt;
+    Q(3, 3) += r * r;
+  }
+  if (vo.translation_valid) {
+    const Vec3 v = W * vo.cam2_in_cam1;  // world axes, VO units
+    x_.head<3>() += s * v;
+    F.block<3, 1>(0, 3) = s * Vec3(v.y(), -v.x(), 0);
+    F.block<3, 1>(0, 4) = v;
+    Q.topLeftCorner<3, 3>() += s * s * (W * vo.cam2_in_cam1_covariance * W.transpose()) +
+                               (o_.vo_step_sigma * s) * (o_.vo_step_sigma * s) * v * v.transpose();
+    Q(4, 4) += s * s * vo.scale_relative_variance;
+    if (dt > 0) velocity_m_per_s_ = s * v / dt;
+  } else if (vo.rotation_valid) {
+    // No parallax: (almost) no translation; half the no-VO noise.
+    const double q = 0.5 * o_.no_vo_speed_sigma_m_per_s * dt;
+    Q.topLeftCorner<3, 3>() += q * q * Mat3::Identity();
+    velocity_m_per_s_.setZero();
+  } else {
+    x_.head<3>() += velocity_m_per_s_ * dt;
+    const double q = o_.no_vo_speed_sigma_m_per_s * dt;
+    Q.topLeftCorner<3, 3>() += q * q * Mat3::Identity();
+  }
+  const double pw = o_.position_walk_m_per_sqrt_s, yw = DegToRad(o_.yaw_walk_deg_per_sqrt_s);
+  const double sw = o_.scale_walk_per_sqrt_s * s, bw = DegToRad(o_.mag_bias_walk_deg_per_sqrt_s);
+  Q.topLeftCorner<3, 3>() += pw * pw * dt * Mat3::Identity();
+  Q(3, 3) += yw * yw * dt;
+  Q(4, 4) += sw * sw * dt;
+  Q(5, 5) += bw * bw * dt;
+  P_ = F * P_ * F.transpose() + Q;
+  P_ = 0.5 * (P_ + P_.transpose());
+  CheckLoss();
+}
+
+FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg) {
+  const Mat4 R = CovDegToRad(cov_deg);
+  if (!PositiveDefinite(R) || !pose.position.allFinite() || !pose.world_from_cam.allFinite()) {
+    last_fix_chi2_ = 0;
+    return FixDecision::kRejected;
+  }
+  const YawPitchRoll ypr = YawPitchRollFromWorldFromBody(pose.world_from_cam * body_from_cam_.transpose());
+  const double yaw = DegToRad(ypr.yaw_deg);
+  last_fix_chi2_ = 0;
+
+  if (state_ == TrackState::kWaiting) {
+    if (have_scale_) {
+      StartTrack(pose, R, scale_, scale_var_ * o_.reinit_scale_inflation * o_.reinit_scale_inflation);
+      return FixDecision::kInitialised;
+    }
+    state_ = TrackState::kInitialising;
+  } else if (state_ == TrackState::kInitialising) {
+    const Vec3 baseline = pose.position - init_pose_.position;
+    const double b = baseline.norm(), L = init_vo_path_.norm();
+    const double span = t_s_ - init_t_s_;
+    bool replace = init_vo_broken_ || span > o_.init_max_span_s;
+    if (!replace && b >= o_.init_min_baseline_m) {
+      const double cos_angle = L > 0 ? baseline.dot(init_vo_path_) / (b * L) : -1;
+      if (L > 0 && cos_angle >= std::cos(DegToRad(o_.init_max_direction_diff_deg))) {
+        const double s = b / L;
+        const Vec3 u = baseline / b;
+        const double var_b = u.dot((init_cov_rad_.topLeftCorner<3, 3>() + R.topLeftCorner<3, 3>()) * u);
+        const double var_s = var_b / (L * L) + s * s * init_vo_var_ / (L * L) +
+                             (o_.init_scale_extra_sigma * s) * (o_.init_scale_extra_sigma * s);
+        StartTrack(pose, R, s, var_s);
+        if (span > 0) velocity_m_per_s_ = baseline / span;
+        return FixDecision::kInitialised;
+      }
+      replace = true;  // the fixes disagree with the VO: start again from the newer one
+    }
+    if (!replace) return FixDecision::kPending;
+  } else {
+    // ---- tracking: gated update ----
+    Eigen::Vector4d nu;
+    nu.head<3>() = pose.position - x_.head<3>();
+    nu(3) = WrapRad(yaw - x_(3));
+    const Mat4 S = P_.topLeftCorner<4, 4>() + R;
+    const Eigen::LDLT<Mat4> ldlt(S);
+    const double d2 = nu.dot(ldlt.solve(nu));
+    last_fix_chi2_ = d2;
+    if (!(d2 <= o_.gate_chi2)) {
+      if (++rejected_streak_ >= o_.max_rejected_streak) Lose();
+      return FixDecision::kRejected;
+    }
+    const Eigen::Matrix<double, 6, 4> K = P_.leftCols<4>() * ldlt.solve(Mat4::Identity());
+    x_ += K * nu;
+    x_(3) = WrapRad(x_(3));
+    Mat6 IKH = Mat6::Identity();
+    IKH.leftCols<4>() -= K;
+    P_ = IKH * P_ * IKH.transpose() + K * R * K.transpose();
+    P_ = 0.5 * (P_ + P_.transpose());
+    // Pitch and roll are not filtered: the fix's are the best we have.
+    pitch_deg_ = ypr.pitch_deg;
+    roll_deg_ = ypr.roll_deg;
+    rejected_streak_ = 0;
+    last_fix_t_s_ = t_s_;
+    scale_ = x_(4);
+    scale_var_ = P_(4, 4);
+    bias_known_ = true;
+    bias_rad_ = x_(5);
+    bias_var_ = P_(5, 5);
+    return FixDecision::kAccepted;
+  }
+  // A new first fix for the initialisation.
+  init_pose_ = pose;
+  init_cov_rad_ = R;
+  init_t_s_ = t_s_;
+  init_world_from_cam_ = pose.world_from_cam;
+  init_vo_path_.setZero();
+  init_vo_var_ = 0;
+  init_vo_broken_ = false;
+  return FixDecision::kPending;
+}
+
+bool Tracker::UpdateMagnetometer(double mag_yaw_deg) {
+  if (state_ != TrackState::kTracking || !std::isfinite(mag_yaw_deg)) return false;
+  const double r = DegToRad(o_.mag_noise_deg);
+  const double nu = WrapRad(DegToRad(mag_yaw_deg) - x_(3) - x_(5));
+  Vec6 h = Vec6::Zero();
+  h(3) = 1;
+  h(5) = 1;
+  const Vec6 Ph = P_ * h;
+  const double S = h.dot(Ph) + r * r;
+  if (!(nu * nu / S <= o_.mag_gate_chi2)) return false;
+  const Vec6 K = Ph / S;
+  x_ += K * nu;
+  x_(3) = WrapRad(x_(3));
+  const Mat6 IKH = Mat6::Identity() - K * h.transpose();
+  P_ = IKH * P_ * IKH.transpose() + (r * r) * K * K.transpose();
+  P_ = 0.5 * (P_ + P_.transpose());
+  bias_known_ = true;
+  bias_rad_ = x_(5);
+  bias_var_ = P_(5, 5);
+  return true;
+}
+
+}  // namespace mavloc

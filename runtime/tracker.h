@@ -1,0 +1,165 @@
+// The 4-DoF position tracker of the runtime: visual odometry predicts, the
+// global fixes of the Localizer and the magnetometer correct, so that every
+// frame after initialisation has a pose (after A. Majdik, D. Verda,
+// Y. Albers-Schoenberg, D. Scaramuzza, "Micro air vehicle localization and
+// position tracking from textured 3D cadastral models", ICRA 2014, and the
+// UZH 2013 thesis behind it: a Bayesian filter over E, N, U and yaw with VO
+// prediction and the metric VO scale from the global fixes).
+//
+// An extended Kalman filter over x = (E, N, U m, yaw rad, s, b rad):
+//  - s, the metric scale: metres per unit of the VO chain (runtime/
+//    odometry.h keeps one consistent unit along consecutive frames by
+//    three-view depth ratios). Initialised from the first two fixes far
+//    enough apart (distance between the fixes over the VO path length between
+//    them, the paper's method); afterwards every fix refines it through the
+//    filter's correlation between position and scale, and it drifts as a
+//    random walk (plus the VO's step-length uncertainty).
+//  - b, the magnetometer bias (a few degrees, constant per flight): the
+//    magnetometer measures yaw + b; b is estimated in the state, since the
+//    global fixes observe yaw alone. (Inflating the magnetometer noise
+//    instead would make the repeated, correlated readings overconfident.)
+// Prediction: dp = s * world_from_cam * c, c the VO motion of the camera
+// centre (VO units, camera frame), yaw += the VO rotation's yaw change.
+// Pitch and roll are not in the state (the paper takes them from the IMU;
+// frames.csv has none): they come from the last accepted fix, propagated by
+// the VO rotation.
+// Update by a global fix (E, N, U, yaw with its 4x4 covariance, PoseRecord
+// of runtime/localizer.h): accepted only inside the predicted 3-sigma gate
+// (Mahalanobis distance, chi-square 4 dof at 99.73%: 16.25), or when the
+// track is lost (then it re-initialises). Loss: no accepted fix for
+// max_gap_s, max_rejected_streak rejected fixes in a row, or a position
+// sigma above max_position_sigma_m; the scale is remembered (inflated), so a
+// single fix re-initialises a lost track.
+//
+// Fixed-size Eigen only: no heap allocation at all.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "common/rotation.h"
+
+namespace mavloc {
+
+using Mat4 = Eigen::Matrix4d;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+
+struct TrackerOptions {
+  double gate_chi2 = 16.25;          // 4 dof, 3 sigma (99.73%)
+  double mag_gate_chi2 = 9.0;        // 1 dof, 3 sigma
+  int max_rejected_streak = 4;       // this many rejected fixes in a row: lost
+  double max_gap_s = 30.0;           // no accepted fix for this long: lost
+  double max_position_sigma_m = 10.0;  // largest 1-sigma axis above this: lost
+  // Initialisation: two fixes at least this far apart, whose displacement
+  // agrees in direction with the VO path between them.
+  double init_min_baseline_m = 1.5;
+  double init_max_direction_diff_deg = 35.0;
+  double init_max_span_s = 20.0;     // an older first fix is replaced by the new one
+  double init_scale_extra_sigma = 0.05;  // relative, added to the scale's propagated sigma
+  double reinit_scale_inflation = 2.0;   // multiplies the remembered scale sigma after a loss
+  // Magnetometer: white noise; the bias gets a prior and a slow walk.
+  double mag_noise_deg = 3.0;
+  double mag_bias_sigma_deg = 6.0;
+  double mag_bias_walk_deg_per_sqrt_s = 0.02;
+  // Process noise beyond the VO covariance.
+  double position_walk_m_per_sqrt_s = 0.05;
+  double yaw_walk_deg_per_sqrt_s = 0.1;
+  double scale_walk_per_sqrt_s = 0.01;   // relative drift of s
+  double vo_step_sigma = 0.05;            // relative, per VO step (length error of c)
+  double vo_yaw_sigma_deg = 0.3;          // per VO step
+  // Without VO: constant velocity from the last VO steps, with this noise.
+  double no_vo_speed_sigma_m_per_s = 1.5;
+  double no_vo_yaw_rate_sigma_deg_per_s = 10.0;
+
+  std::string Check() const;  // empty if valid, else the reason
+};
+
+// The VO of one frame against the previous (runtime/odometry.h).
+struct VoIncrement {
+  bool rotation_valid = false;     // cam2_from_cam1 usable
+  bool translation_valid = false;  // cam2_in_cam1 usable (false: no parallax or failure)
+  Mat3 cam2_from_cam1 = Mat3::Identity();
+  Mat3 rotation_covariance = Mat3::Zero();    // of omega (rad^2), R' = R exp(omega)
+  Vec3 cam2_in_cam1 = Vec3::Zero();           // centre of camera 2 in camera 1, VO units
+  Mat3 cam2_in_cam1_covariance = Mat3::Zero();  // VO units^2
+  double scale_relative_variance = 0;         // of this step's unit against the chain (adds to s)
+};
+
+enum class TrackState : uint8_t {
+  kWaiting = 0,   // no fix yet (or lost): the next fix starts
+  kInitialising,  // one fix, waiting for a second to fix the scale
+  kTracking,
+};
+const char* ToString(TrackState state);
+
+enum class FixDecision : uint8_t {
+  kAccepted = 0,
+  kRejected,      // outside the gate
+  kInitialised,   // started (or restarted) the track
+  kPending,       // kept as the first of the two initialising fixes
+};
+const char* ToString(FixDecision decision);
+
+class Tracker {
+ public:
+  Tracker(const TrackerOptions& options, const Mat3& body_from_cam);
+
+  // Advances to t_s with the VO between the previous frame and this one.
+  void Predict(double t_s, const VoIncrement& vo);
+  // A global fix at the current time (call after Predict of its frame).
+  // enu_yaw_covariance in m^2, m*deg, deg^2 (DATASET.md poses.csv).
+  FixDecision UpdateFix(const Pose& world_from_cam, const Mat4& enu_yaw_covariance);
+  // Magnetometer body yaw in degrees; false if not tracking or gated out.
+  bool UpdateMagnetometer(double mag_yaw_deg);
+  // Forgets the track (keeps the scale memory).
+  void Lose();
+
+  TrackState state() const { return state_; }
+  bool tracking() const { return state_ == TrackState::kTracking; }
+  // Valid while tracking.
+  Pose world_from_cam() const;
+  Vec3 position() const { return x_.head<3>(); }
+  double yaw_deg() const { return RadToDeg(x_(3)); }
+  double scale() const { return x_(4); }
+  double mag_bias_deg() const { return RadToDeg(x_(5)); }
+  // (E, N, U, yaw) covariance in m^2, m*deg, deg^2.
+  Mat4 EnuYawCovariance() const;
+  const Mat6& covariance() const { return P_; }
+  int rejected_streak() const { return rejected_streak_; }
+  // Mahalanobis distance^2 of the last fix offered to UpdateFix.
+  double last_fix_chi2() const { return last_fix_chi2_; }
+
+ private:
+  void StartTrack(const Pose& world_from_cam, const Mat4& cov_rad, double scale, double scale_var);
+  void CheckLoss();
+
+  TrackerOptions o_;
+  Mat3 body_from_cam_;
+  TrackState state_ = TrackState::kWaiting;
+  double t_s_ = 0;
+  bool have_time_ = false;
+  Vec6 x_ = Vec6::Zero();
+  Mat6 P_ = Mat6::Identity();
+  double pitch_deg_ = 0, roll_deg_ = 0;  // body attitude besides the filtered yaw
+  double last_fix_t_s_ = 0;
+  int rejected_streak_ = 0;
+  double last_fix_chi2_ = 0;
+  Vec3 velocity_m_per_s_ = Vec3::Zero();  // from the last VO steps, for frames without VO
+  // Scale memory across losses.
+  bool have_scale_ = false;
+  double scale_ = 1, scale_var_ = 1;
+  // Magnetometer bias memory across losses.
+  bool bias_known_ = false;
+  double bias_rad_ = 0, bias_var_ = 0;
+  // Initialisation: the first fix and the VO path since (world, VO units).
+  Pose init_pose_;
+  Mat4 init_cov_rad_ = Mat4::Zero();
+  double init_t_s_ = 0;
+  Mat3 init_world_from_cam_ = Mat3::Identity();  // propagated by VO
+  Vec3 init_vo_path_ = Vec3::Zero();
+  double init_vo_var_ = 0;  // VO units^2 along the path
+  bool init_vo_broken_ = false;
+};
+
+}  // namespace mavloc

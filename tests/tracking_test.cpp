@@ -1,0 +1,670 @@
+// Tests of the visual odometry (runtime/relative_pose.h, runtime/odometry.h)
+// and the 4-DoF tracker (runtime/tracker.h): random scenes for the
+// five-point solver (the truth among its solutions), accuracy under noise
+// and outliers, degenerate inputs, analytic against numeric Jacobians,
+// covariance consistency, zero allocation; synthetic trajectories with
+// noisy VO, sparse noisy fixes and a biased magnetometer for the filter
+// (RMSE, consistency, gate, loss and recovery). Every randomized test
+// prints the seed that replays it (MAVLOC_TEST_SEED).
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <vector>
+
+#include "common/random.h"
+#include "common/rotation.h"
+#include "runtime/relative_pose.h"
+#include "runtime/tracker.h"
+#include "tests/test_util.h"
+
+// Counts heap allocations (glibc: malloc itself, which also sees Eigen's
+// aligned allocations). Not under AddressSanitizer, which owns malloc.
+namespace {
+std::atomic<long> g_allocations{0};
+}
+#if defined(__SANITIZE_ADDRESS__)
+#define MAVLOC_COUNT_ALLOCATIONS 0
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define MAVLOC_COUNT_ALLOCATIONS 0
+#endif
+#endif
+#ifndef MAVLOC_COUNT_ALLOCATIONS
+#if defined(__GLIBC__)
+#define MAVLOC_COUNT_ALLOCATIONS 1
+extern "C" void* __libc_malloc(std::size_t);
+extern "C" void* __libc_calloc(std::size_t, std::size_t);
+extern "C" void* __libc_realloc(void*, std::size_t);
+extern "C" void* malloc(std::size_t size) {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  return __libc_malloc(size);
+}
+extern "C" void* calloc(std::size_t count, std::size_t size) {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  return __libc_calloc(count, size);
+}
+extern "C" void* realloc(void* p, std::size_t size) {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  return __libc_realloc(p, size);
+}
+#else
+#define MAVLOC_COUNT_ALLOCATIONS 0
+#endif
+#endif
+
+namespace mavloc {
+namespace {
+
+using testing::TestSeed;
+
+Mat3 RandomRotation(uint64_t& rng, double max_angle_rad) {
+  Vec3 axis(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng));
+  axis.normalize();
+  return Eigen::AngleAxisd(RandomUniform(rng, -max_angle_rad, max_angle_rad), axis).toRotationMatrix();
+}
+
+Mat3 Skew(const Vec3& v) {
+  Mat3 m;
+  m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
+  return m;
+}
+
+// A two-view scene: camera 2 = (R, t) from camera 1, |t| = 1, points in
+// front of both. x1, x2 normalised image points; noise in pixels of focal f.
+struct Scene {
+  Mat3 R;
+  Vec3 t;
+  std::vector<Vec2> x1, x2;
+  std::vector<bool> outlier;
+};
+
+Scene MakeScene(uint64_t& rng, int n, double noise_px, double outlier_share, double focal = 500,
+                bool planar = false, bool pure_rotation = false) {
+  Scene s;
+  s.R = RandomRotation(rng, DegToRad(20));
+  Vec3 c2(RandomUniform(rng, -1, 1), RandomUniform(rng, -0.5, 0.5), RandomUniform(rng, -1, 1));
+  c2.normalize();  // camera 2 centre in camera 1
+  s.t = pure_rotation ? Vec3::Zero() : Vec3(-(s.R * c2));
+  const Vec3 plane_n = Vec3(RandomUniform(rng, -0.3, 0.3), RandomUniform(rng, -0.3, 0.3), 1).normalized();
+  while (static_cast<int>(s.x1.size()) < n) {
+    const Vec2 u(RandomUniform(rng, -0.6, 0.6), RandomUniform(rng, -0.45, 0.45));
+    Vec3 ray(u.x(), u.y(), 1);
+    double depth = RandomUniform(rng, 4, 12);
+    if (planar) depth = 8.0 / plane_n.dot(ray);  // plane n.X = 8
+    const Vec3 X1 = depth * ray;
+    const Vec3 X2 = s.R * X1 + s.t;
+    if (!(X1.z() > 0.5 && X2.z() > 0.5)) continue;
+    Vec2 a = u, b(X2.x() / X2.z(), X2.y() / X2.z());
+    if (std::abs(b.x()) > 0.8 || std::abs(b.y()) > 0.6) continue;
+    const bool out = RandomUniform01(rng) < outlier_share;
+    if (out) b = Vec2(RandomUniform(rng, -0.6, 0.6), RandomUniform(rng, -0.45, 0.45));
+    a += (noise_px / focal) * Vec2(RandomGaussian(rng), RandomGaussian(rng));
+    b += (noise_px / focal) * Vec2(RandomGaussian(rng), RandomGaussian(rng));
+    s.x1.push_back(a);
+    s.x2.push_back(b);
+    s.outlier.push_back(out);
+  }
+  return s;
+}
+
+Vec3 H(const Vec2& x) { return Vec3(x.x(), x.y(), 1); }
+
+double AngleBetweenDeg(const Vec3& a, const Vec3& b) {
+  return RadToDeg(std::acos(std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0)));
+}
+
+// ---- five-point solver ---------------------------------------------------------------
+
+TEST(FivePoint, TrueEssentialAmongTheSolutions) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  int found = 0, found_motion = 0;
+  const int trials = 200;
+  for (int trial = 0; trial < trials; ++trial) {
+    const Scene s = MakeScene(rng, 5, 0, 0);
+    Vec3 a[5], b[5];
+    for (int i = 0; i < 5; ++i) {
+      a[i] = H(s.x1[i]);
+      b[i] = H(s.x2[i]);
+    }
+    const Mat3 E_true = (Skew(s.t) * s.R).normalized();
+    std::array<Mat3, kFivePointMaxSolutions> sols;
+    const int count = SolveFivePointEssential(a, b, &sols);
+    ASSERT_LE(count, kFivePointMaxSolutions);
+    double best = 1e9;
+    int best_k = -1;
+    for (int k = 0; k < count; ++k) {
+      // Every solution satisfies the five constraints and det E = 0.
+      for (int i = 0; i < 5; ++i) EXPECT_NEAR(b[i].dot(sols[k] * a[i]), 0, 1e-6) << trial;
+      EXPECT_NEAR(sols[k].determinant(), 0, 1e-6);
+      const double d = std::min((sols[k] - E_true).norm(), (sols[k] + E_true).norm());
+      if (d < best) {
+        best = d;
+        best_k = k;
+      }
+    }
+    if (best < 1e-6) {
+      ++found;
+      RelativeMotion m;
+      EXPECT_EQ(DecomposeEssential(sols[best_k], a, b, 5, &m), 5);
+      if (RotationAngleDeg(m.rotation, s.R) < 1e-5 && (m.translation - s.t.normalized()).norm() < 1e-6)
+        ++found_motion;
+    }
+  }
+  // Numerically hard configurations are rare; the truth is found otherwise.
+  EXPECT_GE(found, trials * 98 / 100);
+  EXPECT_GE(found_motion, found * 99 / 100);
+}
+
+TEST(FivePoint, DegenerateSamplesGiveNoSolutions) {
+  Vec3 a[5], b[5];
+  for (int i = 0; i < 5; ++i) {
+    a[i] = Vec3(0.1, 0.2, 1);  // all the same point
+    b[i] = Vec3(0.15, 0.2, 1);
+  }
+  std::array<Mat3, kFivePointMaxSolutions> sols;
+  EXPECT_EQ(SolveFivePointEssential(a, b, &sols), 0);
+}
+
+// ---- Jacobians --------------------------------------------------------------------------
+
+TEST(RelativePose, SampsonJacobianMatchesNumeric) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  for (int trial = 0; trial < 50; ++trial) {
+    const Scene s = MakeScene(rng, 3, 2.0, 0);
+    RelativeMotion m;
+    m.rotation = s.R;
+    m.translation = s.t.normalized();
+    m.essential = Skew(m.translation) * m.rotation;
+    for (int i = 0; i < 3; ++i) {
+      RowVec5 J;
+      const double r = SampsonResidualWithJacobian(m, H(s.x1[i]), H(s.x2[i]), &J);
+      EXPECT_NEAR(r, SampsonResidual(m.essential, H(s.x1[i]), H(s.x2[i])), 1e-15);
+      for (int k = 0; k < 5; ++k) {
+        const double h = 1e-6;
+        Vec5 p = Vec5::Zero();
+        p(k) = h;
+        const double rp = SampsonResidual(ApplyRelativeIncrement(m, p).essential, H(s.x1[i]), H(s.x2[i]));
+        p(k) = -h;
+        const double rm = SampsonResidual(ApplyRelativeIncrement(m, p).essential, H(s.x1[i]), H(s.x2[i]));
+        const double numeric = (rp - rm) / (2 * h);
+        EXPECT_NEAR(J(k), numeric, 1e-6 * std::max(1.0, std::abs(numeric))) << "trial " << trial << " param " << k;
+      }
+    }
+  }
+}
+
+// ---- robust estimation ---------------------------------------------------------------
+
+TEST(RelativePose, AccurateUnderNoiseAndOutliers) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  RelativePoseEstimator est(400);
+  RelativePoseOptions o;
+  o.focal_px = 500;
+  o.sigma_px = 0.5;
+  std::vector<uint8_t> mask(400);
+  double worst_rot = 0, worst_dir = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    const Scene s = MakeScene(rng, 300, 0.5, 0.3, 500);
+    const RelativePoseResult r =
+        est.Estimate(s.x1.data(), s.x2.data(), 300, o, SteadyTime::max(), rng, mask.data());
+    ASSERT_EQ(r.status, RelativePoseStatus::kOk) << trial;
+    worst_rot = std::max(worst_rot, RotationAngleDeg(r.motion.rotation, s.R));
+    worst_dir = std::max(worst_dir, AngleBetweenDeg(r.motion.translation, s.t));
+    int true_in = 0, false_in = 0, inliers = 0;
+    for (int i = 0; i < 300; ++i) {
+      inliers += mask[i];
+      if (mask[i]) (s.outlier[i] ? false_in : true_in)++;
+    }
+    EXPECT_EQ(inliers, r.num_inliers);
+    EXPECT_LT(false_in, 12) << trial;  // random outliers near an epipolar line pass
+    EXPECT_GT(true_in, 150) << trial;
+    EXPECT_TRUE(r.covariance_valid);
+    EXPECT_LT(r.rms_px, 1.0);
+  }
+  EXPECT_LT(worst_rot, 1.0);
+  EXPECT_LT(worst_dir, 10.0);
+}
+
+// The Jacobian covariance of (omega, d1, d2) against the true error over
+// repeated noisy trials: the share inside its 95% region (chi-square 5 dof).
+TEST(RelativePose, JacobianCovarianceIsConsistent) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  RelativePoseEstimator est(200);
+  RelativePoseOptions o;
+  o.focal_px = 500;
+  o.sigma_px = 1.0;
+  o.max_error_px = 3.0;  // 3 sigma: a tighter threshold truncates true inliers and biases the test
+  std::vector<uint8_t> mask(200);
+  int inside = 0, total = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    const Scene s = MakeScene(rng, 100, 1.0, 0.0, 500);
+    const RelativePoseResult r = est.Estimate(s.x1.data(), s.x2.data(), 100, o, SteadyTime::max(), rng, mask.data());
+    if (r.status != RelativePoseStatus::kOk || !r.covariance_valid) continue;
+    // Error in the estimate's parametrisation: R_true = R exp(omega), t_true ~ t + B d.
+    const Eigen::AngleAxisd aa(r.motion.rotation.transpose() * s.R);
+    Vec5 e;
+    e.head<3>() = aa.angle() * aa.axis();
+    Vec3 b1, b2;
+    TangentBasis(r.motion.translation, &b1, &b2);
+    const Vec3 tt = s.t.normalized();
+    const double along = tt.dot(r.motion.translation);
+    e(3) = b1.dot(tt) / along;
+    e(4) = b2.dot(tt) / along;
+    const double d2 = e.dot(r.covariance.ldlt().solve(e));
+    inside += d2 < 11.07 ? 1 : 0;
+    ++total;
+  }
+  ASSERT_GT(total, 280);
+  const double share = static_cast<double>(inside) / total;
+  RecordProperty("covariance_share_in_95", std::to_string(share));
+  EXPECT_GT(share, 0.88);
+  EXPECT_LT(share, 0.99);
+}
+
+TEST(RelativePose, PureRotationIsRefusedAsNoParallax) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  RelativePoseEstimator est(300);
+  RelativePoseOptions o;
+  o.focal_px = 500;
+  std::vector<uint8_t> mask(300);
+  for (int planar = 0; planar < 2; ++planar) {
+    for (int trial = 0; trial < 5; ++trial) {
+      const Scene s = MakeScene(rng, 200, 0.5, 0.2, 500, planar == 1, true);
+      const RelativePoseResult r =
+          est.Estimate(s.x1.data(), s.x2.data(), 200, o, SteadyTime::max(), rng, mask.data());
+      ASSERT_EQ(r.status, RelativePoseStatus::kNoParallax) << "planar " << planar << " trial " << trial;
+      EXPECT_LT(RotationAngleDeg(r.motion.rotation, s.R), 0.2);
+      EXPECT_TRUE(r.motion.translation.isZero());
+      EXPECT_TRUE(r.covariance_valid);
+    }
+  }
+}
+
+TEST(RelativePose, CoplanarPointsWithTranslationWork) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  RelativePoseEstimator est(300);
+  RelativePoseOptions o;
+  o.focal_px = 500;
+  std::vector<uint8_t> mask(300);
+  int ambiguous = 0;
+  for (int trial = 0; trial < 10; ++trial) {
+    const Scene s = MakeScene(rng, 200, 0.3, 0.1, 500, true, false);
+    // Without a prior: right, or flagged ambiguous (the planar twin).
+    const RelativePoseResult r = est.Estimate(s.x1.data(), s.x2.data(), 200, o, SteadyTime::max(), rng, mask.data());
+    ASSERT_EQ(r.status, RelativePoseStatus::kOk) << trial;
+    const bool right = RotationAngleDeg(r.motion.rotation, s.R) < 2.0 && AngleBetweenDeg(r.motion.translation, s.t) < 12.0;
+    EXPECT_TRUE(right || r.ambiguous) << trial;
+    ambiguous += r.ambiguous ? 1 : 0;
+    // With a prior near the truth (the previous frame's motion): right.
+    RelativeMotion prior;
+    prior.rotation = s.R * RandomRotation(rng, DegToRad(1));
+    prior.translation = (s.t.normalized() + Vec3(RandomUniform(rng, -0.1, 0.1), RandomUniform(rng, -0.1, 0.1), 0)).normalized();
+    const RelativePoseResult p =
+        est.Estimate(s.x1.data(), s.x2.data(), 200, o, SteadyTime::max(), rng, mask.data(), &prior);
+    ASSERT_EQ(p.status, RelativePoseStatus::kOk) << trial;
+    EXPECT_LT(RotationAngleDeg(p.motion.rotation, s.R), 2.0) << trial;
+    EXPECT_LT(AngleBetweenDeg(p.motion.translation, s.t), 12.0) << trial;
+    EXPECT_EQ(p.resolved_by_prior, p.ambiguous);
+  }
+  RecordProperty("planar_ambiguous", std::to_string(ambiguous));
+  // A general scene is not ambiguous.
+  const Scene g = MakeScene(rng, 200, 0.3, 0.1, 500);
+  EXPECT_FALSE(est.Estimate(g.x1.data(), g.x2.data(), 200, o, SteadyTime::max(), rng, mask.data()).ambiguous);
+}
+
+TEST(RelativePose, BadInputIsRefused) {
+  RelativePoseEstimator est(10);
+  RelativePoseOptions o;
+  uint64_t rng = 1;
+  std::vector<Vec2> a(12, Vec2(0.1, 0.1)), b(12, Vec2(0.1, 0.1));
+  uint8_t mask[12];
+  EXPECT_EQ(est.Estimate(a.data(), b.data(), 4, o, SteadyTime::max(), rng, mask).status,
+            RelativePoseStatus::kTooFewPoints);
+  EXPECT_EQ(est.Estimate(a.data(), b.data(), 12, o, SteadyTime::max(), rng, mask).status,
+            RelativePoseStatus::kCapacity);
+  a[3].x() = std::nan("");
+  EXPECT_EQ(est.Estimate(a.data(), b.data(), 10, o, SteadyTime::max(), rng, mask).status,
+            RelativePoseStatus::kInvalidInput);
+  RelativePoseOptions bad;
+  bad.max_error_px = 0;
+  EXPECT_FALSE(bad.Check().empty());
+  EXPECT_EQ(est.Estimate(b.data(), b.data(), 10, bad, SteadyTime::max(), rng, mask).status,
+            RelativePoseStatus::kInvalidInput);
+  // Identical points: no parallax and no spread, never a valid motion.
+  const RelativePoseResult r = est.Estimate(b.data(), b.data(), 10, o, SteadyTime::max(), rng, mask);
+  EXPECT_NE(r.status, RelativePoseStatus::kOk);
+}
+
+TEST(RelativePose, NoHeapAllocationAfterConstruction) {
+  if (!MAVLOC_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting needs glibc without a sanitizer";
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  RelativePoseEstimator est(300);
+  RelativePoseOptions o;
+  o.focal_px = 500;
+  std::vector<uint8_t> mask(300);
+  std::vector<Scene> scenes;
+  for (int k = 0; k < 3; ++k) scenes.push_back(MakeScene(rng, 250, 0.5, 0.3, 500));
+  scenes.push_back(MakeScene(rng, 250, 0.5, 0.2, 500, false, true));
+  est.Estimate(scenes[0].x1.data(), scenes[0].x2.data(), 250, o, SteadyTime::max(), rng, mask.data());
+  const long before = g_allocations.load();
+  int ok = 0;
+  for (const Scene& s : scenes) {
+    const RelativePoseResult r = est.Estimate(s.x1.data(), s.x2.data(), 250, o, SteadyTime::max(), rng, mask.data());
+    ok += r.status == RelativePoseStatus::kOk || r.status == RelativePoseStatus::kNoParallax;
+  }
+  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_EQ(ok, 4);
+}
+
+// ---- the filter -------------------------------------------------------------------------
+
+// A synthetic flight at 2 Hz along a smooth curve, camera looking forward
+// and slightly down; the truth, VO increments with the noise they declare
+// plus the per-step extras the filter assumes, fixes and magnetometer.
+struct Flight {
+  std::vector<double> t;
+  std::vector<Pose> truth;  // world_from_cam
+  std::vector<double> yaw_deg;
+};
+
+constexpr double kFixSigmaH = 0.6, kFixSigmaU = 0.8, kFixSigmaYawDeg = 2.0;
+
+Flight MakeFlight(uint64_t& rng, int frames) {
+  Flight f;
+  Vec3 p(683000, 247000, 420);
+  double yaw = RandomUniform(rng, -180, 180);
+  const double speed = 1.2;  // m/s
+  const double turn = RandomUniform(rng, -6, 6);  // deg/s
+  for (int k = 0; k < frames; ++k) {
+    const double t = 0.5 * k;
+    const double yr = turn * std::sin(0.05 * t);
+    if (k > 0) {
+      yaw = WrapDeg180(yaw + yr * 0.5);
+      p += 0.5 * speed * Vec3(std::sin(DegToRad(yaw)), std::cos(DegToRad(yaw)), 0.1 * std::sin(0.1 * t));
+    }
+    YawPitchRoll ypr;
+    ypr.yaw_deg = yaw;
+    ypr.pitch_deg = -5 + 2 * std::sin(0.2 * t);
+    ypr.roll_deg = 1.5 * std::cos(0.13 * t);
+    Pose pose;
+    pose.world_from_cam = WorldFromBody(ypr) * BodyFromCamDefault();
+    pose.position = p;
+    f.t.push_back(t);
+    f.truth.push_back(pose);
+    f.yaw_deg.push_back(yaw);
+  }
+  return f;
+}
+
+constexpr double kTrueScale = 2.7;  // metres per VO unit
+
+// The VO of the step a -> b with the noise the filter's model declares: the
+// increment's own covariance, the per-step extras, the position walk and a
+// slow scale walk (about kTrueScale: the VO unit drifts as the options say).
+VoIncrement NoisyVo(uint64_t& rng, const Pose& a, const Pose& b, const TrackerOptions& o, double* true_scale = nullptr) {
+  double scale = kTrueScale;
+  if (true_scale) {
+    *true_scale *= 1 + o.scale_walk_per_sqrt_s * std::sqrt(0.5) * RandomGaussian(rng);
+    scale = *true_scale;
+  }
+  VoIncrement vo;
+  const Mat3 R = b.world_from_cam.transpose() * a.world_from_cam;  // cam2_from_cam1
+  const double rot_sigma = DegToRad(0.2);
+  const Vec3 omega = rot_sigma * Vec3(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng));
+  vo.rotation_valid = true;
+  vo.translation_valid = true;
+  // The filter's own per-step yaw extra, as a rotation about camera 1's up axis.
+  const Vec3 up_cam1 = a.world_from_cam.transpose() * Vec3::UnitZ();
+  const double extra_yaw = DegToRad(o.vo_yaw_sigma_deg) * RandomGaussian(rng);
+  vo.cam2_from_cam1 = R * Eigen::AngleAxisd(omega.norm(), omega.norm() > 0 ? Vec3(omega.normalized()) : Vec3::UnitX())
+                              .toRotationMatrix() *
+                      Eigen::AngleAxisd(extra_yaw, up_cam1).toRotationMatrix();
+  vo.rotation_covariance = rot_sigma * rot_sigma * Mat3::Identity();
+  const Vec3 walk = o.position_walk_m_per_sqrt_s * std::sqrt(0.5) *
+                    Vec3(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng));
+  const Vec3 c = a.world_from_cam.transpose() * (b.position - a.position - walk) / scale;
+  const double dir_sigma = 0.03 * c.norm();
+  vo.cam2_in_cam1 = c * (1 + o.vo_step_sigma * RandomGaussian(rng)) +
+                    dir_sigma * Vec3(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng));
+  vo.cam2_in_cam1_covariance = dir_sigma * dir_sigma * Mat3::Identity();
+  vo.scale_relative_variance = 0;
+  return vo;
+}
+
+Pose NoisyFix(uint64_t& rng, const Pose& truth, Mat4* cov) {
+  Pose p = truth;
+  p.position += Vec3(kFixSigmaH * RandomGaussian(rng), kFixSigmaH * RandomGaussian(rng), kFixSigmaU * RandomGaussian(rng));
+  const Vec3 up_cam = truth.world_from_cam.transpose() * Vec3::UnitZ();
+  // Yaw clockwise: a positive yaw error is a rotation about -Up.
+  p.world_from_cam = Eigen::AngleAxisd(-DegToRad(kFixSigmaYawDeg * RandomGaussian(rng)), Vec3::UnitZ()) *
+                     truth.world_from_cam;
+  (void)up_cam;
+  cov->setZero();
+  (*cov)(0, 0) = (*cov)(1, 1) = kFixSigmaH * kFixSigmaH;
+  (*cov)(2, 2) = kFixSigmaU * kFixSigmaU;
+  (*cov)(3, 3) = kFixSigmaYawDeg * kFixSigmaYawDeg;
+  return p;
+}
+
+struct RunStats {
+  int tracked = 0, inside95 = 0;
+  double sum_sq_pos = 0, sum_sq_yaw = 0;
+  double rmse() const { return std::sqrt(sum_sq_pos / std::max(1, tracked)); }
+  double yaw_rmse() const { return std::sqrt(sum_sq_yaw / std::max(1, tracked)); }
+  double consistency() const { return static_cast<double>(inside95) / std::max(1, tracked); }
+};
+
+void Score(const Tracker& tr, const Pose& truth, double true_yaw_deg, RunStats* st) {
+  const Vec3 e = tr.position() - truth.position;
+  const Mat3 C = tr.EnuYawCovariance().topLeftCorner<3, 3>();
+  st->sum_sq_pos += e.squaredNorm();
+  const double ey = WrapDeg180(tr.yaw_deg() - true_yaw_deg);
+  st->sum_sq_yaw += ey * ey;
+  st->inside95 += e.dot(C.ldlt().solve(e)) < 7.815 ? 1 : 0;
+  ++st->tracked;
+}
+
+TEST(Tracker, FusesNoisyVoWithSparseFixesConsistently) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  RunStats all;
+  double worst_scale_err = 0, worst_bias_err = 0;
+  for (int run = 0; run < 8; ++run) {
+    const Flight f = MakeFlight(rng, 400);
+    Tracker tr(o, BodyFromCamDefault());
+    const double bias = (RandomUniform01(rng) < 0.5 ? -1 : 1) * RandomUniform(rng, 3, 5);
+    RunStats st;
+    double true_scale = kTrueScale;
+    for (size_t k = 0; k < f.t.size(); ++k) {
+      const VoIncrement vo = k == 0 ? VoIncrement{} : NoisyVo(rng, f.truth[k - 1], f.truth[k], o, &true_scale);
+      tr.Predict(f.t[k], vo);
+      if (k % 12 == 0 || (k < 30 && k % 4 == 0)) {
+        Mat4 cov;
+        const Pose fix = NoisyFix(rng, f.truth[k], &cov);
+        tr.UpdateFix(fix, cov);
+      }
+      tr.UpdateMagnetometer(f.yaw_deg[k] + bias + 2.5 * RandomGaussian(rng));
+      if (tr.tracking() && k >= 40) {  // after the scale has settled
+        Score(tr, f.truth[k], f.yaw_deg[k], &st);
+        Score(tr, f.truth[k], f.yaw_deg[k], &all);
+      }
+    }
+    EXPECT_GT(st.tracked, 355) << "run " << run;
+    // The scale walks; the filter follows it within its own uncertainty.
+    worst_scale_err = std::max(worst_scale_err, std::abs(tr.scale() / true_scale - 1));
+    EXPECT_LT(std::abs(tr.scale() - true_scale), 4 * std::sqrt(tr.covariance()(4, 4))) << "run " << run;
+    worst_bias_err = std::max(worst_bias_err, std::abs(tr.mag_bias_deg() - bias));
+  }
+  const double fix_rms = std::sqrt(2 * kFixSigmaH * kFixSigmaH + kFixSigmaU * kFixSigmaU);
+  RecordProperty("rmse_m", std::to_string(all.rmse()));
+  RecordProperty("consistency", std::to_string(all.consistency()));
+  std::printf("tracker: RMSE %.3f m (fixes %.3f m), yaw RMSE %.2f deg, consistency %.3f, scale err %.3f, bias err %.2f deg\n",
+              all.rmse(), fix_rms, all.yaw_rmse(), all.consistency(), worst_scale_err, worst_bias_err);
+  EXPECT_LT(all.rmse(), fix_rms);
+  EXPECT_LT(all.yaw_rmse(), kFixSigmaYawDeg);
+  EXPECT_GE(all.consistency(), 0.90);
+  EXPECT_LE(all.consistency(), 0.99);
+  EXPECT_LT(worst_scale_err, 0.15);
+  EXPECT_LT(worst_bias_err, 2.0);
+}
+
+// Runs a flight with fixes every 8 frames up to frame `until`; returns the tracker.
+void RunUntil(uint64_t& rng, const Flight& f, size_t until, const TrackerOptions& o, Tracker* tr) {
+  for (size_t k = 0; k < until; ++k) {
+    tr->Predict(f.t[k], k == 0 ? VoIncrement{} : NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+    if (k % 8 == 0) {
+      Mat4 cov;
+      tr->UpdateFix(NoisyFix(rng, f.truth[k], &cov), cov);
+    }
+  }
+}
+
+TEST(Tracker, GateRejectsAWrongFix) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  const Flight f = MakeFlight(rng, 200);
+  Tracker tr(o, BodyFromCamDefault());
+  RunUntil(rng, f, 101, o, &tr);
+  ASSERT_TRUE(tr.tracking());
+  const Vec3 before = tr.position();
+  // A confident fix 12 m off (a repetitive facade matched one window bay over).
+  Mat4 cov;
+  Pose wrong = NoisyFix(rng, f.truth[100], &cov);
+  wrong.position += Vec3(12, 0, 0);
+  EXPECT_EQ(tr.UpdateFix(wrong, cov), FixDecision::kRejected);
+  EXPECT_GT(tr.last_fix_chi2(), o.gate_chi2);
+  EXPECT_EQ(tr.position(), before);
+  // A wrong yaw alone (20 deg) is rejected too.
+  Pose turned = f.truth[100];
+  turned.world_from_cam = Eigen::AngleAxisd(DegToRad(20), Vec3::UnitZ()) * turned.world_from_cam;
+  EXPECT_EQ(tr.UpdateFix(turned, cov), FixDecision::kRejected);
+  // A right one is accepted and resets the streak.
+  EXPECT_EQ(tr.rejected_streak(), 2);
+  EXPECT_EQ(tr.UpdateFix(NoisyFix(rng, f.truth[100], &cov), cov), FixDecision::kAccepted);
+  EXPECT_EQ(tr.rejected_streak(), 0);
+}
+
+TEST(Tracker, LongGapLosesTheTrackAndTheNextFixRecovers) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  const Flight f = MakeFlight(rng, 300);
+  Tracker tr(o, BodyFromCamDefault());
+  RunUntil(rng, f, 60, o, &tr);
+  ASSERT_TRUE(tr.tracking());
+  const double scale = tr.scale();
+  // No fixes and no VO for 35 s (camera blind): lost once the gap passes max_gap_s
+  // or the position sigma grows too large.
+  size_t k = 60;
+  for (; k < 130; ++k) tr.Predict(f.t[k], VoIncrement{});
+  EXPECT_EQ(tr.state(), TrackState::kWaiting);
+  // One fix re-initialises with the remembered scale; then tracking resumes.
+  Mat4 cov;
+  tr.Predict(f.t[k], VoIncrement{});
+  EXPECT_EQ(tr.UpdateFix(NoisyFix(rng, f.truth[k], &cov), cov), FixDecision::kInitialised);
+  EXPECT_TRUE(tr.tracking());
+  EXPECT_NEAR(tr.scale(), scale, 1e-9);
+  for (++k; k < 200; ++k) {
+    tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+    if (k % 8 == 0) tr.UpdateFix(NoisyFix(rng, f.truth[k], &cov), cov);
+  }
+  EXPECT_TRUE(tr.tracking());
+  EXPECT_LT((tr.position() - f.truth[k - 1].position).norm(), 2.0);
+}
+
+TEST(Tracker, RejectedStreakLosesTheTrackAndReinitialises) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  const Flight f = MakeFlight(rng, 200);
+  Tracker tr(o, BodyFromCamDefault());
+  RunUntil(rng, f, 80, o, &tr);
+  ASSERT_TRUE(tr.tracking());
+  // The track has drifted 15 m (say, VO on a moving bus): every fix is
+  // rejected until the streak ends the track; the next fix restarts it.
+  Mat4 cov;
+  size_t k = 80;
+  for (int i = 0; i < o.max_rejected_streak; ++i, ++k) {
+    tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+    Pose fix = NoisyFix(rng, f.truth[k], &cov);
+    fix.position += Vec3(0, 15, 0);
+    EXPECT_EQ(tr.UpdateFix(fix, cov), FixDecision::kRejected) << i;
+  }
+  EXPECT_EQ(tr.state(), TrackState::kWaiting);
+  tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+  Pose fix = NoisyFix(rng, f.truth[k], &cov);
+  fix.position += Vec3(0, 15, 0);
+  EXPECT_EQ(tr.UpdateFix(fix, cov), FixDecision::kInitialised);
+  EXPECT_LT((tr.position() - fix.position).norm(), 1e-9);
+}
+
+TEST(Tracker, InitialisesTheScaleFromTwoFixes) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  const Flight f = MakeFlight(rng, 60);
+  Tracker tr(o, BodyFromCamDefault());
+  Mat4 cov;
+  tr.Predict(f.t[0], VoIncrement{});
+  EXPECT_EQ(tr.UpdateFix(NoisyFix(rng, f.truth[0], &cov), cov), FixDecision::kPending);
+  EXPECT_EQ(tr.state(), TrackState::kInitialising);
+  size_t k = 1;
+  for (; k < 20; ++k) tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+  // 19 frames * 0.6 m = 11 m apart: scale within the fixes' noise over the baseline.
+  EXPECT_EQ(tr.UpdateFix(NoisyFix(rng, f.truth[k - 1], &cov), cov), FixDecision::kInitialised);
+  EXPECT_TRUE(tr.tracking());
+  const double sigma = std::sqrt(tr.covariance()(4, 4));
+  EXPECT_LT(std::abs(tr.scale() - kTrueScale), 4 * sigma + 0.05);
+  EXPECT_LT(sigma / kTrueScale, 0.15);
+}
+
+TEST(Tracker, NoHeapAllocation) {
+  if (!MAVLOC_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting needs glibc without a sanitizer";
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  const Flight f = MakeFlight(rng, 100);
+  std::vector<VoIncrement> vos(f.t.size());
+  std::vector<Pose> fixes(f.t.size());
+  std::vector<Mat4> covs(f.t.size());
+  for (size_t k = 1; k < f.t.size(); ++k) vos[k] = NoisyVo(rng, f.truth[k - 1], f.truth[k], o);
+  for (size_t k = 0; k < f.t.size(); ++k) fixes[k] = NoisyFix(rng, f.truth[k], &covs[k]);
+  Tracker tr(o, BodyFromCamDefault());
+  const long before = g_allocations.load();
+  for (size_t k = 0; k < f.t.size(); ++k) {
+    tr.Predict(f.t[k], vos[k]);
+    if (k % 5 == 0) tr.UpdateFix(fixes[k], covs[k]);
+    tr.UpdateMagnetometer(f.yaw_deg[k]);
+    (void)tr.world_from_cam();
+    (void)tr.EnuYawCovariance();
+  }
+  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_TRUE(tr.tracking());
+}
+
+}  // namespace
+}  // namespace mavloc

@@ -67,6 +67,7 @@ FrameOdometry::FrameOdometry(int max_keypoints, const PinholeCamera& undistorted
 void FrameOdometry::Reset() {
   have_previous_ = false;
   previous_depths_valid_ = false;
+  previous_motion_valid_ = false;
 }
 
 VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, SteadyTime deadline, uint64_t& rng) {
@@ -75,6 +76,7 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
   const int n_cur = std::min(features.size(), capacity_);
   std::fill(current_depth_.begin(), current_depth_.begin() + n_cur, kNoDepth);
   bool depths_valid_next = false;
+  bool motion_valid_next = false;
   const double dt = t_s - previous_t_s_;
   const bool usable = have_previous_ && dt >= 0 && dt <= options_.max_frame_gap_s && previous_.size() >= 5 &&
                       n_cur >= 5 && previous_.type() == features.type();
@@ -104,9 +106,13 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
     }
     info_.matches = m;
     if (m >= options_.min_matches) {
-      const RelativePoseResult res =
-          estimator_.Estimate(x1_.data(), x2_.data(), m, options_.relative, deadline, rng, inlier_mask_.data());
+      RelativeMotion prior;  // identity rotation, no translation: "turned little"
+      prior.translation.setZero();
+      if (previous_motion_valid_) prior = previous_motion_;
+      const RelativePoseResult res = estimator_.Estimate(x1_.data(), x2_.data(), m, options_.relative, deadline, rng,
+                                                         inlier_mask_.data(), &prior);
       info_.status = res.status;
+      info_.ambiguous = res.ambiguous;
       info_.inliers = res.num_inliers;
       if (res.status == RelativePoseStatus::kOk) {
         const Mat3& R = res.motion.rotation;
@@ -135,12 +141,25 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
             const double mad = r[shared / 2];
             const double rel_sigma = 1.4826 * mad / med / std::sqrt(static_cast<double>(shared));
             ratio = med;
-            rel_var = rel_sigma * rel_sigma + 0.02 * 0.02;
+            rel_var = rel_sigma * rel_sigma;
             kept = true;
           }
         }
-        double step = previous_step_vo_ * ratio;
-        if (!kept && previous_step_dt_s_ > 0 && dt > 0) step = previous_step_vo_ * dt / previous_step_dt_s_;
+        // Fused in the log domain with constant speed (the drone's speed
+        // changes little between frames): one bad three-view ratio (a
+        // wrong planar twin, few shared points) must not rescale the rest
+        // of the chain.
+        const double cv_ratio = previous_step_dt_s_ > 0 && dt > 0 ? dt / previous_step_dt_s_ : 1.0;
+        if (kept) {
+          const double var_obs = rel_var + options_.ratio_floor_sigma * options_.ratio_floor_sigma;
+          const double var_cv = options_.speed_change_sigma * options_.speed_change_sigma;
+          const double w = var_cv / (var_obs + var_cv);
+          ratio = std::exp(w * std::log(ratio) + (1 - w) * std::log(cv_ratio));
+          rel_var = var_obs * var_cv / (var_obs + var_cv);
+        } else {
+          ratio = cv_ratio;
+        }
+        const double step = previous_step_vo_ * ratio;
         info_.chain_kept = kept;
         info_.step_ratio = step / previous_step_vo_;
         vo.rotation_valid = true;
@@ -160,10 +179,15 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
         previous_step_vo_ = step;
         previous_step_dt_s_ = dt;
         depths_valid_next = true;
+        motion_valid_next = true;
+        previous_motion_ = res.motion;
       } else if (res.status == RelativePoseStatus::kNoParallax) {
         vo.rotation_valid = true;
         vo.cam2_from_cam1 = res.motion.rotation;
         if (res.covariance_valid) vo.rotation_covariance = res.covariance.topLeftCorner<3, 3>();
+        motion_valid_next = true;
+        previous_motion_.rotation = res.motion.rotation;
+        previous_motion_.translation.setZero();
       }
     }
   }
@@ -178,6 +202,7 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
   }
   std::swap(previous_depth_, current_depth_);
   previous_depths_valid_ = depths_valid_next;
+  previous_motion_valid_ = motion_valid_next;
   previous_t_s_ = t_s;
   have_previous_ = true;
   return vo;

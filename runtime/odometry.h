@@ -10,7 +10,10 @@
 // every inlier is triangulated, and the depths in the previous frame from
 // the previous pair and from this pair (each with a unit baseline) give the
 // ratio of the two step lengths (median over the points seen in all three
-// frames). Where that chain breaks (too few shared points, no parallax, a
+// frames), fused with a constant-speed prior. A planar scene (a facade filling the view) has two motions that
+// fit every point: the one closer to the previous step's motion is taken
+// (or, without one, the one with the smaller rotation: at the frame rate
+// the drone turns little). Where that chain breaks (too few shared points, no parallax, a
 // failed frame) the step length is carried over by constant speed and its
 // uncertainty goes into the filter's scale noise.
 //
@@ -46,12 +49,14 @@ struct OdometryOptions {
   RelativePoseOptions relative;     // focal_px is set from the camera
   float match_ratio = 0.8f;
   int match_max_distance_bits = 50;
-  double max_flow_px = 200;         // matches moving farther between frames are dropped
+  double max_flow_px = 350;         // matches moving farther between frames are dropped (a 30 deg/s turn at 2 Hz moves ~150 px)
   int min_matches = 20;             // fewer: no VO for this frame
   double max_frame_gap_s = 2.0;     // an older previous frame is not used
   int min_shared_points = 8;        // three-view step-length ratio needs this many
   double max_step_ratio = 4.0;      // ratios outside [1/r, r] break the chain
   double chain_break_relative_sigma = 0.3;  // step-length uncertainty when carried over
+  double ratio_floor_sigma = 0.1;    // relative, added to the three-view ratio's own spread
+  double speed_change_sigma = 0.2;   // relative speed change between consecutive steps (prior)
 
   std::string Check() const;
 };
@@ -63,6 +68,7 @@ struct OdometryInfo {
   int shared_points = 0;  // used for the step-length ratio
   bool chain_kept = false;
   double step_ratio = 1;  // this step's length / the previous step's
+  bool ambiguous = false; // planar twin found (resolved by the prior motion)
   RelativePoseStatus status = RelativePoseStatus::kFailed;
 };
 
@@ -91,6 +97,10 @@ class FrameOdometry {
   double previous_t_s_ = 0;
   double previous_step_vo_ = 1;      // length of the previous step in VO units
   double previous_step_dt_s_ = 0;
+  // The previous step's motion: the prior that resolves planar ambiguities
+  // (rotation only when the previous step had no translation).
+  RelativeMotion previous_motion_;
+  bool previous_motion_valid_ = false;
   std::vector<float> previous_xy_;      // keypoints of previous_, x0 y0 x1 y1 ...
   std::vector<float> previous_depth_;   // depth of previous_'s features in its frame, units of the previous step; NaN: none
   std::vector<float> current_depth_;

@@ -535,10 +535,12 @@ RelativePoseResult RelativePoseEstimator::Estimate(const Vec2* x1, const Vec2* x
     }
     if (num_alts > 0) {
       res.ambiguous = true;
-      if (prior != nullptr && prior->translation.norm() > 0) {
-        const Vec3 pt = prior->translation.normalized();
+      if (prior != nullptr) {
+        // A prior without translation (zero vector) compares rotations only.
+        const bool use_t = prior->translation.norm() > 0;
+        const Vec3 pt = use_t ? Vec3(prior->translation.normalized()) : Vec3::Zero();
         auto cost = [&](const RelativeMotion& c) {
-          return std::acos(std::clamp(pt.dot(c.translation), -1.0, 1.0)) +
+          return (use_t ? std::acos(std::clamp(pt.dot(c.translation), -1.0, 1.0)) : 0.0) +
                  DegToRad(RotationAngleDeg(prior->rotation, c.rotation));
         };
         res.resolved_by_prior = true;

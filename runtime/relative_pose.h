@@ -156,7 +156,8 @@ class RelativePoseEstimator {
 
   // x1[i] <-> x2[i] normalised undistorted image points of frames 1 and 2.
   // inlier_mask (n entries, caller-owned) receives 1 for inliers. prior
-  // (nullable): the expected motion, to resolve a planar ambiguity. Never
+  // (nullable): the expected motion, to resolve a planar ambiguity (a zero
+  // prior translation: compare the rotations only). Never
   // throws, never allocates; deterministic for a given rng state.
   RelativePoseResult Estimate(const Vec2* x1, const Vec2* x2, int n, const RelativePoseOptions& options,
                               SteadyTime deadline, uint64_t& rng, uint8_t* inlier_mask,

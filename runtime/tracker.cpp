@@ -156,7 +156,9 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
   if (vo.rotation_valid) {
     const Mat3 W_new = W * vo.cam2_from_cam1.transpose();
     const YawPitchRoll ypr = YawPitchRollFromWorldFromBody(W_new * body_from_cam_.transpose());
-    x_(3) = WrapRad(x_(3) + WrapRad(DegToRad(ypr.yaw_deg) - x_(3)));
+    const double dyaw = WrapRad(DegToRad(ypr.yaw_deg) - x_(3));
+    x_(3) = WrapRad(x_(3) + dyaw);
+    if (dt > 0) yaw_rate_rad_per_s_ = dyaw / dt;
     pitch_deg_ = ypr.pitch_deg;
     roll_deg_ = ypr.roll_deg;
     // omega perturbs camera 1: the world rotation vector is -W omega, and
@@ -165,6 +167,7 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
     const double vo_yaw = DegToRad(o_.vo_yaw_sigma_deg);
     Q(3, 3) += g.dot(vo.rotation_covariance * g) + vo_yaw * vo_yaw;
   } else {
+    x_(3) = WrapRad(x_(3) + yaw_rate_rad_per_s_ * dt);
     const double r = DegToRad(o_.no_vo_yaw_rate_sigma_deg_per_s) * dt;
     Q(3, 3) += r * r;
   }

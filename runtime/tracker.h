@@ -68,9 +68,9 @@ struct TrackerOptions {
   double scale_walk_per_sqrt_s = 0.01;   // relative drift of s
   double vo_step_sigma = 0.05;            // relative, per VO step (length error of c)
   double vo_yaw_sigma_deg = 0.3;          // per VO step
-  // Without VO: constant velocity from the last VO steps, with this noise.
+  // Without VO: constant velocity and yaw rate from the last VO step, with this noise.
   double no_vo_speed_sigma_m_per_s = 1.5;
-  double no_vo_yaw_rate_sigma_deg_per_s = 10.0;
+  double no_vo_yaw_rate_sigma_deg_per_s = 30.0;  // a drone turns up to ~30 deg/s
 
   std::string Check() const;  // empty if valid, else the reason
 };
@@ -146,6 +146,7 @@ class Tracker {
   int rejected_streak_ = 0;
   double last_fix_chi2_ = 0;
   Vec3 velocity_m_per_s_ = Vec3::Zero();  // from the last VO steps, for frames without VO
+  double yaw_rate_rad_per_s_ = 0;
   // Scale memory across losses.
   bool have_scale_ = false;
   double scale_ = 1, scale_var_ = 1;

@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # Benchmarks of issue 6, end to end, and BENCHMARKS.md regenerated from them.
 #   tools/bench.sh [--preset tiny|small|zurich] [--out DIR] [--trials N]
-#                  [--no-solvers] [--no-peers] [--seed-max-frames N]
+#                  [--no-solvers] [--no-peers] [--no-colmap] [--seed-max-frames N]
+#                  [--report-only]
 # Builds with -DMAVLOC_BENCHMARKS=ON into build-bench/ (MAVLOC_BENCH_BUILD_DIR
 # overrides), synthesizes and builds the preset under DIR (default out/bench)
 # if missing, runs every mavloc-bench subcommand pinned to cores 0,1
 # (taskset), the peers when their programs exist (mavloc-seed-baseline,
 # tools/colmap_peer.sh + colmap), writes the tables to DIR/tables_<preset>/
 # and regenerates BENCHMARKS.md at the repo root from every preset's tables
-# found under DIR. docs/benchmarks.md explains the tables.
+# found under DIR (--report-only: only that). docs/benchmarks.md explains the
+# tables; tools/bench/notes.md (hand-written: why a target is missed and what
+# would close it) is copied into BENCHMARKS.md.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PRESET=tiny
@@ -16,6 +19,8 @@ OUT="$ROOT/out/bench"
 TRIALS=30
 SOLVERS=1
 PEERS=1
+COLMAP=1
+REPORT_ONLY=0
 SEED_MAX_FRAMES=0
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -24,8 +29,10 @@ while [ $# -gt 0 ]; do
     --trials) TRIALS="$2"; shift 2 ;;
     --no-solvers) SOLVERS=0; shift ;;
     --no-peers) PEERS=0; shift ;;
+    --no-colmap) COLMAP=0; shift ;;
+    --report-only) REPORT_ONLY=1; shift ;;
     --seed-max-frames) SEED_MAX_FRAMES="$2"; shift 2 ;;
-    -h|--help) sed -n 2,12p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,15p "$0"; exit 0 ;;
     *) echo "bench: unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -35,6 +42,12 @@ OUT="$(cd "$OUT" && pwd)"
 BUILD="${MAVLOC_BENCH_BUILD_DIR:-$ROOT/build-bench}"
 BIN="$BUILD/bin"
 LOAD_START="$(cut -d' ' -f1-3 /proc/loadavg)"
+PIN=()
+if command -v taskset >/dev/null 2>&1 && [ "$(nproc)" -ge 2 ]; then PIN=(taskset -c 0,1); fi
+RUN_PIN="${PIN[*]:-}"
+FLIGHT=flight_00
+
+if [ "$REPORT_ONLY" = 0 ]; then
 
 # ---- build ----
 TARGETS=(mavloc-bench mavloc-synth mavloc-build mavloc-localize mavloc-eval)
@@ -46,15 +59,10 @@ cmake -S "$ROOT" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release -DMAVLOC_BENCHMARKS=ON -
 cmake --build "$BUILD" -j "$(nproc)" --target "${TARGETS[@]}" >"$OUT/build.log" 2>&1 \
   || { grep -E "error" -A3 "$OUT/build.log" | head -40; echo "bench: build failed ($OUT/build.log)" >&2; exit 1; }
 
-PIN=()
-if command -v taskset >/dev/null 2>&1 && [ "$(nproc)" -ge 2 ]; then PIN=(taskset -c 0,1); fi
-RUN_PIN="${PIN[*]:-}"
-
 # ---- data ----
 DATA="$OUT/$PRESET"
 TILE="$OUT/$PRESET.mavdb"
 WORK="$OUT/$PRESET.work"
-FLIGHT=flight_00
 if [ ! -f "$DATA/dataset.json" ]; then
   echo "bench: synthesizing $PRESET into $DATA"
   "$BIN/mavloc-synth" --preset "$PRESET" --seed 1 --out "$DATA" >"$OUT/synth_$PRESET.log" 2>&1
@@ -102,7 +110,7 @@ if [ "$PEERS" = 1 ] && [ -x "$BIN/mavloc-seed-baseline" ]; then
 else
   echo "bench: seed baseline skipped (no $BIN/mavloc-seed-baseline: tools/seed_baseline_main.cpp not there yet)" | tee -a "$TABLES/peers.txt"
 fi
-if [ "$PEERS" = 1 ] && [ -x "$ROOT/tools/colmap_peer.sh" ] && command -v colmap >/dev/null 2>&1; then
+if [ "$PEERS" = 1 ] && [ "$COLMAP" = 1 ] && [ -x "$ROOT/tools/colmap_peer.sh" ] && command -v colmap >/dev/null 2>&1; then
   echo "bench: COLMAP peer (slow on 2 cores)"
   set +e
   MAVLOC_BUILD_DIR="$BUILD" "${PIN[@]}" "$ROOT/tools/colmap_peer.sh" --dataset "$DATA" --work "$WORK" --flight "$FLIGHT" \
@@ -118,11 +126,12 @@ if [ "$PEERS" = 1 ] && [ -x "$ROOT/tools/colmap_peer.sh" ] && command -v colmap 
     echo "bench: the COLMAP peer failed (exit $rc), see $TABLES/colmap_peer.log" | tee -a "$TABLES/peers.txt"
   fi
 else
-  echo "bench: COLMAP peer skipped (needs tools/colmap_peer.sh and the colmap program: tools/setup.sh --bench)" | tee -a "$TABLES/peers.txt"
+  echo "bench: COLMAP peer skipped (--no-peers / --no-colmap, or no tools/colmap_peer.sh / colmap program: tools/setup.sh --bench)" | tee -a "$TABLES/peers.txt"
 fi
 COMMON=()
 [ "$SEED_MAX_FRAMES" -gt 0 ] && COMMON=(--common-frames)
 "$BIN/mavloc-bench" compare --dataset "$DATA" --flight "$FLIGHT" "${METHODS[@]}" "${COMMON[@]}" --out "$TABLES" >/dev/null
+fi  # REPORT_ONLY
 
 # ---- BENCHMARKS.md ----
 MODEL="$(lscpu | sed -n 's/^Model name: *//p' | head -1)"
@@ -141,9 +150,10 @@ hand: rerun the commands below. What each table means: docs/benchmarks.md.
 
 - CPU: $MODEL, $CPUS CPU(s), $CORES core(s) per socket, \`nproc\` = $(nproc), $MEM RAM
 - every run pinned to cores 0,1 (\`${RUN_PIN:-no taskset}\`); the machine is shared by the
-  team: load average at the start of the last run $LOAD_START. Times are wall
-  times and move with the load; ratios come from interleaved runs in the same
-  process, so they are steadier than the absolute figures.
+  team (the load average at the start of each preset's run is in its heading;
+  2 means the two cores are busy). Wall times move with the load; the solver
+  table uses process CPU time, and ratios come from interleaved runs in the
+  same process, so they are steadier than the absolute figures.
 
 ## Targets (issue 6) and where they stand
 
@@ -156,10 +166,11 @@ accuracy. The seed thesis' own figures (3.2 s per frame on an 8-core laptop,
 comparison table as the historical anchor.
 
 HEAD
+  if [ -f "$ROOT/tools/bench/notes.md" ]; then cat "$ROOT/tools/bench/notes.md"; echo; fi
   for p in tiny small zurich; do
     T="$OUT/tables_$p"
     [ -f "$T/runtime.md" ] || continue
-    echo "## Preset $p ($(grep -h '^date_utc=' "$T/run.txt" | cut -d= -f2), $(grep -h '^git=' "$T/run.txt" | cut -d= -f2))"
+    echo "## Preset $p ($(grep -h '^date_utc=' "$T/run.txt" | cut -d= -f2), git $(grep -h '^git=' "$T/run.txt" | cut -d= -f2), load average at start $(grep -h '^load_at_start=' "$T/run.txt" | cut -d= -f2))"
     echo
     echo "Rerun: \`tools/bench.sh --preset $p\` (all of the below), or one table:"
     echo

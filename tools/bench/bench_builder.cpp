@@ -35,7 +35,8 @@ int RunBuilder(const Args& args) {
       panoramas = std::max(panoramas, t.Int(r, c_done) + t.Int(r, c_cached) + t.Int(r, c_failed));
 
   Table stages;
-  stages.header = {"stage", "done", "cached", "failed", "wall s", "cpu s", "wall s per panorama"};
+  stages.header = {"stage", "done", "cached", "failed", "wall s", "cpu s", "wall s per panorama",
+                   "cpu s per panorama"};
   double total_s = 0, total_cpu = 0;
   bool any_cached = false;
   for (size_t r = 0; r < t.rows(); ++r) {
@@ -46,14 +47,18 @@ int RunBuilder(const Args& args) {
     any_cached = any_cached || t.Int(r, c_cached) > 0;
     stages.rows.push_back({t.Text(r, c_stage), t.Text(r, c_done), t.Text(r, c_cached), t.Text(r, c_failed),
                            Fmt("%.2f", s), c_cpu >= 0 ? Fmt("%.2f", cpu) : std::string("-"),
-                           panoramas > 0 ? Fmt("%.2f", s / panoramas) : std::string("-")});
+                           panoramas > 0 ? Fmt("%.2f", s / panoramas) : std::string("-"),
+                           panoramas > 0 && c_cpu >= 0 ? Fmt("%.2f", cpu / panoramas) : std::string("-")});
   }
   stages.rows.push_back({"**total**", "", "", "", Fmt("%.2f", total_s), c_cpu >= 0 ? Fmt("%.2f", total_cpu) : "-",
-                         panoramas > 0 ? Fmt("%.2f", total_s / panoramas) : std::string("-")});
+                         panoramas > 0 ? Fmt("%.2f", total_s / panoramas) : std::string("-"),
+                         panoramas > 0 && c_cpu >= 0 ? Fmt("%.2f", total_cpu / panoramas) : std::string("-")});
 
   std::ostringstream text;
   text << "### Builder: mavloc-build\n\n"
-       << Fmt("%lld panoramas; stage times from timings.csv of the work directory%s.\n\n", panoramas,
+       << Fmt("%lld panoramas; stage times from timings.csv of the work directory (wall: elapsed, with the "
+              "builder's worker threads; cpu: process CPU time)%s.\n\n",
+              panoramas,
               any_cached ? " (some stages were served from the cache: their time is not a build time)" : "")
        << stages.Markdown() << "\n";
   if (tile) {

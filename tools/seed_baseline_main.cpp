@@ -222,6 +222,181 @@ class Baseline {
   double extract_total_ms_ = 0;
 };
 
+// Everything the frames share.
+struct FlightContext {
+  FlightContext(const Options& options, const mavloc::TileReader& t, const mavloc::Geodesy& g)
+      : o(options), tile(t), geodesy(g) {}
+  const Options& o;
+  const mavloc::TileReader& tile;
+  const mavloc::Geodesy& geodesy;
+  mavloc::Vec3 origin = mavloc::Vec3::Zero();
+  fs::path flight;
+  mavloc::PinholeCamera raw, undistorted;  // camera.yaml, and the same without distortion
+  cv::Mat map_x, map_y;                    // raw -> undistorted
+  cv::Matx33d K;
+  mavloc::Mat3 body_from_cam = mavloc::BodyFromCamDefault();
+  std::map<long long, mavloc::Pose> truth;  // --truth: world_from_cam per frame id
+  uint64_t rng = 20131213;                  // Monte Carlo subsets: a fixed seed, reproducible runs
+};
+
+// Per-frame timings (wall, ms) and counts for the log.
+struct FrameStats {
+  double frame_ms = 0, cutouts_ms = 0, match_ms = 0, pnp_ms = 0;
+  size_t frame_features = 0, matches = 0, matches_2d3d = 0;
+  int true_2px = -1, true_8px = -1;  // 2D-3D matches within 2 / 8 px of the truth (--truth)
+  std::string truth_candidates;      // per candidate: share of its 3D points the true frame sees, matches, true ones
+};
+
+// The seed's pipeline on one frame; fills r's status, pose, covariance,
+// inliers and cutout (not ms).
+void LocalizeFrame(FlightContext& ctx, const mavloc::FrameRecord& fr, Baseline& baseline, mavloc::PoseRecord* r,
+                   FrameStats* st) {
+  const cv::Mat image = cv::imread((ctx.flight / "images" / fr.image).string(), cv::IMREAD_GRAYSCALE);
+  if (image.empty() || image.cols != ctx.raw.width || image.rows != ctx.raw.height) {
+    r->status = mavloc::PoseStatus::kBadFrame;
+    return;
+  }
+  if (!fr.gps_lat_deg || !fr.gps_lon_deg) {
+    r->status = mavloc::PoseStatus::kNoCandidates;
+    return;
+  }
+  const mavloc::Vec3 gps = ctx.geodesy.WorldFromWgs84(*fr.gps_lat_deg, *fr.gps_lon_deg, fr.gps_height_m.value_or(0));
+  const std::vector<size_t> candidates =
+      gps.allFinite() ? mavloc::seed::NearestRegularCutouts(ctx.tile, gps.x(), gps.y(), ctx.o.candidates)
+                      : std::vector<size_t>{};
+  if (candidates.empty()) {
+    r->status = mavloc::PoseStatus::kNoCandidates;
+    return;
+  }
+  baseline.BeginFrame();
+  auto ts = Clock::now();
+  cv::Mat gray;
+  cv::remap(image, gray, ctx.map_x, ctx.map_y, cv::INTER_LINEAR);
+  const Features frame = baseline.Extract(gray);
+  st->frame_features = frame.keypoints.size();
+  st->frame_ms = MsSince(ts);
+
+  // The best cutout by ratio-test match count (the seed's selection).
+  size_t best = candidates.front();
+  std::vector<cv::DMatch> best_matches;
+  for (size_t c : candidates) {
+    double extract_ms = 0;
+    CutoutEntry& e = baseline.Cutout(c, &extract_ms);
+    st->cutouts_ms += extract_ms;
+    ts = Clock::now();
+    std::vector<cv::DMatch> m = baseline.Match(frame, e);
+    st->match_ms += MsSince(ts);
+    if (const auto it = ctx.truth.find(fr.frame_id); it != ctx.truth.end()) {
+      // Diagnostics only (off the timed path's meaning: --truth runs are not timing runs).
+      const mavloc::CoordinateMap& map = baseline.Map(c, e);
+      int seen = 0, valid = 0, good = 0;
+      for (int y = 0; y < map.depth.rows; y += 8)
+        for (int x = 0; x < map.depth.cols; x += 8) {
+          if (!map.Valid(x, y)) continue;
+          ++valid;
+          mavloc::Vec2 px;
+          if (ctx.undistorted.Project(it->second.CamFromWorld(map.WorldPoint(x, y)), &px) && px.x() >= 0 &&
+              px.y() >= 0 && px.x() < ctx.undistorted.width && px.y() < ctx.undistorted.height)
+            ++seen;
+        }
+      for (const cv::DMatch& dm : m) {
+        mavloc::Vec3 X;
+        mavloc::Vec2 px;
+        if (mavloc::seed::WorldPointAtPixel(map, e.features.keypoints[dm.trainIdx].pt, &X) &&
+            ctx.undistorted.Project(it->second.CamFromWorld(X), &px) &&
+            (px - mavloc::Vec2(frame.keypoints[dm.queryIdx].pt.x, frame.keypoints[dm.queryIdx].pt.y)).norm() <= 8)
+          ++good;
+      }
+      char buf[160];
+      std::snprintf(buf, sizeof buf, " %s:%.2f/%zu/%d", std::string(ctx.tile.cutout(c).id).c_str(),
+                    valid ? static_cast<double>(seen) / valid : 0.0, m.size(), good);
+      st->truth_candidates += buf;
+    }
+    if (m.size() > best_matches.size()) {
+      best = c;
+      best_matches = std::move(m);
+    }
+  }
+  st->matches = best_matches.size();
+  if (best_matches.empty()) {
+    r->status = mavloc::PoseStatus::kNoMatch;
+    return;
+  }
+  ts = Clock::now();
+  double unused = 0;
+  CutoutEntry& e = baseline.Cutout(best, &unused);
+  const mavloc::CoordinateMap& map = baseline.Map(best, e);
+  std::vector<cv::Point3d> object;
+  std::vector<cv::Point2d> pixels;
+  for (const cv::DMatch& m : best_matches) {
+    mavloc::Vec3 X;
+    if (!mavloc::seed::WorldPointAtPixel(map, e.features.keypoints[m.trainIdx].pt, &X)) continue;
+    X -= ctx.origin;  // EPnP is conditioned for coordinates near the scene
+    object.emplace_back(X.x(), X.y(), X.z());
+    pixels.emplace_back(frame.keypoints[m.queryIdx].pt);
+  }
+  st->matches_2d3d = object.size();
+  if (const auto it = ctx.truth.find(fr.frame_id); it != ctx.truth.end()) {
+    st->true_2px = st->true_8px = 0;
+    for (size_t i = 0; i < object.size(); ++i) {
+      mavloc::Vec2 px;
+      const mavloc::Vec3 X = ctx.origin + mavloc::Vec3(object[i].x, object[i].y, object[i].z);
+      if (!ctx.undistorted.Project(it->second.CamFromWorld(X), &px)) continue;
+      const double err = std::hypot(px.x() - pixels[i].x, px.y() - pixels[i].y);
+      st->true_2px += err <= 2;
+      st->true_8px += err <= 8;
+    }
+  }
+  r->cutout = std::string(ctx.tile.cutout(best).id);
+  if (static_cast<int>(object.size()) < ctx.o.min_inliers) {
+    r->status = mavloc::PoseStatus::kTooFewInliers;
+    st->pnp_ms = MsSince(ts);
+    return;
+  }
+  cv::Mat rvec, tvec;
+  std::vector<int> inliers;
+  const bool solved = cv::solvePnPRansac(object, pixels, ctx.K, cv::noArray(), rvec, tvec, false,
+                                         ctx.o.ransac_iterations, static_cast<float>(ctx.o.ransac_px), ctx.o.confidence,
+                                         inliers, cv::SOLVEPNP_EPNP);
+  r->inliers = solved ? static_cast<int>(inliers.size()) : 0;
+  if (!solved || r->inliers < ctx.o.min_inliers) {
+    r->status = mavloc::PoseStatus::kTooFewInliers;
+    st->pnp_ms = MsSince(ts);
+    return;
+  }
+  cv::Matx33d R;
+  cv::Rodrigues(rvec, R);
+  mavloc::Mat3 cam_from_world;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) cam_from_world(i, j) = R(i, j);
+  const mavloc::Vec3 t(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
+  mavloc::Pose local;  // relative to the tile origin
+  local.world_from_cam = cam_from_world.transpose();
+  local.position = -cam_from_world.transpose() * t;
+
+  // Monte Carlo covariance as the seed: EPnP on 1000 subsets of 8 inliers.
+  std::vector<mavloc::Vec2> x(object.size());
+  std::vector<mavloc::Vec3> X(object.size());
+  for (size_t i = 0; i < object.size(); ++i) {
+    x[i] = mavloc::Vec2((pixels[i].x - ctx.undistorted.cx) / ctx.undistorted.fx, (pixels[i].y - ctx.undistorted.cy) / ctx.undistorted.fy);
+    X[i] = mavloc::Vec3(object[i].x, object[i].y, object[i].z);
+  }
+  mavloc::MonteCarloCovarianceOptions mc;
+  mc.subset_solver = mavloc::SubsetSolver::kEPnP;
+  mc.scale_to_full_set = false;
+  mc.focal_px = ctx.undistorted.fx;
+  const mavloc::EnuYawCovariance cov = mavloc::MonteCarloEnuYawCovariance(
+      x.data(), X.data(), inliers.data(), static_cast<int>(inliers.size()), local, mc,
+      Clock::now() + std::chrono::hours(1), ctx.rng, ctx.body_from_cam);
+  mavloc::Pose world = local;
+  world.position += ctx.origin;
+  mavloc::seed::SetPose(world, ctx.geodesy, ctx.body_from_cam, r);
+  r->source = mavloc::PoseSource::kGlobal;
+  r->covariance = cov.covariance;
+  r->status = cov.valid ? mavloc::PoseStatus::kOk : mavloc::PoseStatus::kUncertain;
+  st->pnp_ms = MsSince(ts);
+}
+
 bool ParseArgs(int argc, char** argv, Options* o) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -288,13 +463,20 @@ int main(int argc, char** argv) {
                  mavloc::seed::RegularCutouts(*tile).size(), tile->num_cutouts(),
                  o.cache ? std::to_string(o.cache_cutouts).c_str() : "off (the seed's way)");
 
-    std::map<long long, mavloc::Pose> truth;
+    FlightContext ctx(o, *tile, geodesy);
+    ctx.origin = origin;
+    ctx.flight = flight;
+    ctx.raw = raw;
+    ctx.undistorted = undistorted;
+    ctx.map_x = map_x;
+    ctx.map_y = map_y;
+    ctx.K = K;
+    ctx.body_from_cam = camera_info.body_from_cam;
     if (!o.truth_path.empty())
-      for (const mavloc::FrameTruth& t : mavloc::ReadFrameTruth(o.truth_path)) truth[t.frame_id] = t.world_from_cam;
+      for (const mavloc::FrameTruth& t : mavloc::ReadFrameTruth(o.truth_path)) ctx.truth[t.frame_id] = t.world_from_cam;
     Baseline baseline(o, *tile);
     std::vector<mavloc::PoseRecord> rows;
     std::vector<double> frame_asift_ms, match_ms, pnp_ms, cpu_frame_ms;
-    uint64_t rng = 20131213;
     const size_t n = o.max_frames >= 0 ? std::min<size_t>(frames.size(), o.max_frames) : frames.size();
     for (size_t f = 0; f < n; ++f) {
       const mavloc::FrameRecord& fr = frames[f];
@@ -303,171 +485,23 @@ int main(int argc, char** argv) {
       mavloc::PoseRecord r;
       r.frame_id = fr.frame_id;
       r.t_s = fr.t_s;
-      double t_frame = 0, t_cutouts = 0, t_match = 0, t_pnp = 0;
-      size_t num_frame_features = 0, num_matches = 0, num_2d3d = 0;
-      int true_2px = -1, true_8px = -1;  // 2D-3D matches within 2 / 8 px of the truth (--truth)
-      std::string truth_candidates;      // per candidate: share of its 3D points the true frame sees, true matches
-      [&] {
-        const cv::Mat image = cv::imread((flight / "images" / fr.image).string(), cv::IMREAD_GRAYSCALE);
-        if (image.empty() || image.cols != raw.width || image.rows != raw.height) {
-          r.status = mavloc::PoseStatus::kBadFrame;
-          return;
-        }
-        if (!fr.gps_lat_deg || !fr.gps_lon_deg) {
-          r.status = mavloc::PoseStatus::kNoCandidates;
-          return;
-        }
-        const mavloc::Vec3 gps = geodesy.WorldFromWgs84(*fr.gps_lat_deg, *fr.gps_lon_deg, fr.gps_height_m.value_or(0));
-        const std::vector<size_t> candidates =
-            gps.allFinite() ? mavloc::seed::NearestRegularCutouts(*tile, gps.x(), gps.y(), o.candidates)
-                            : std::vector<size_t>{};
-        if (candidates.empty()) {
-          r.status = mavloc::PoseStatus::kNoCandidates;
-          return;
-        }
-        baseline.BeginFrame();
-        auto ts = Clock::now();
-        cv::Mat gray;
-        cv::remap(image, gray, map_x, map_y, cv::INTER_LINEAR);
-        const Features frame = baseline.Extract(gray);
-        num_frame_features = frame.keypoints.size();
-        t_frame = MsSince(ts);
-
-        // The best cutout by ratio-test match count (the seed's selection).
-        size_t best = candidates.front();
-        std::vector<cv::DMatch> best_matches;
-        for (size_t c : candidates) {
-          double extract_ms = 0;
-          CutoutEntry& e = baseline.Cutout(c, &extract_ms);
-          t_cutouts += extract_ms;
-          ts = Clock::now();
-          std::vector<cv::DMatch> m = baseline.Match(frame, e);
-          t_match += MsSince(ts);
-          if (const auto it = truth.find(fr.frame_id); it != truth.end()) {
-            // Diagnostics only (off the timed path's meaning: --truth runs are not timing runs).
-            const mavloc::CoordinateMap& map = baseline.Map(c, e);
-            int seen = 0, valid = 0, good = 0;
-            for (int y = 0; y < map.depth.rows; y += 8)
-              for (int x = 0; x < map.depth.cols; x += 8) {
-                if (!map.Valid(x, y)) continue;
-                ++valid;
-                mavloc::Vec2 px;
-                if (undistorted.Project(it->second.CamFromWorld(map.WorldPoint(x, y)), &px) && px.x() >= 0 &&
-                    px.y() >= 0 && px.x() < undistorted.width && px.y() < undistorted.height)
-                  ++seen;
-              }
-            for (const cv::DMatch& dm : m) {
-              mavloc::Vec3 X;
-              mavloc::Vec2 px;
-              if (mavloc::seed::WorldPointAtPixel(map, e.features.keypoints[dm.trainIdx].pt, &X) &&
-                  undistorted.Project(it->second.CamFromWorld(X), &px) &&
-                  (px - mavloc::Vec2(frame.keypoints[dm.queryIdx].pt.x, frame.keypoints[dm.queryIdx].pt.y)).norm() <= 8)
-                ++good;
-            }
-            char buf[160];
-            std::snprintf(buf, sizeof buf, " %s:%.2f/%zu/%d", std::string(tile->cutout(c).id).c_str(),
-                          valid ? static_cast<double>(seen) / valid : 0.0, m.size(), good);
-            truth_candidates += buf;
-          }
-          if (m.size() > best_matches.size()) {
-            best = c;
-            best_matches = std::move(m);
-          }
-        }
-        num_matches = best_matches.size();
-        if (best_matches.empty()) {
-          r.status = mavloc::PoseStatus::kNoMatch;
-          return;
-        }
-        ts = Clock::now();
-        double unused = 0;
-        CutoutEntry& e = baseline.Cutout(best, &unused);
-        const mavloc::CoordinateMap& map = baseline.Map(best, e);
-        std::vector<cv::Point3d> object;
-        std::vector<cv::Point2d> pixels;
-        for (const cv::DMatch& m : best_matches) {
-          mavloc::Vec3 X;
-          if (!mavloc::seed::WorldPointAtPixel(map, e.features.keypoints[m.trainIdx].pt, &X)) continue;
-          X -= origin;  // EPnP is conditioned for coordinates near the scene
-          object.emplace_back(X.x(), X.y(), X.z());
-          pixels.emplace_back(frame.keypoints[m.queryIdx].pt);
-        }
-        num_2d3d = object.size();
-        if (const auto it = truth.find(fr.frame_id); it != truth.end()) {
-          true_2px = true_8px = 0;
-          for (size_t i = 0; i < object.size(); ++i) {
-            mavloc::Vec2 px;
-            const mavloc::Vec3 X = origin + mavloc::Vec3(object[i].x, object[i].y, object[i].z);
-            if (!undistorted.Project(it->second.CamFromWorld(X), &px)) continue;
-            const double err = std::hypot(px.x() - pixels[i].x, px.y() - pixels[i].y);
-            true_2px += err <= 2;
-            true_8px += err <= 8;
-          }
-        }
-        r.cutout = std::string(tile->cutout(best).id);
-        if (static_cast<int>(object.size()) < o.min_inliers) {
-          r.status = mavloc::PoseStatus::kTooFewInliers;
-          t_pnp = MsSince(ts);
-          return;
-        }
-        cv::Mat rvec, tvec;
-        std::vector<int> inliers;
-        const bool solved = cv::solvePnPRansac(object, pixels, K, cv::noArray(), rvec, tvec, false,
-                                               o.ransac_iterations, static_cast<float>(o.ransac_px), o.confidence,
-                                               inliers, cv::SOLVEPNP_EPNP);
-        r.inliers = solved ? static_cast<int>(inliers.size()) : 0;
-        if (!solved || r.inliers < o.min_inliers) {
-          r.status = mavloc::PoseStatus::kTooFewInliers;
-          t_pnp = MsSince(ts);
-          return;
-        }
-        cv::Matx33d R;
-        cv::Rodrigues(rvec, R);
-        mavloc::Mat3 cam_from_world;
-        for (int i = 0; i < 3; ++i)
-          for (int j = 0; j < 3; ++j) cam_from_world(i, j) = R(i, j);
-        const mavloc::Vec3 t(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
-        mavloc::Pose local;  // relative to the tile origin
-        local.world_from_cam = cam_from_world.transpose();
-        local.position = -cam_from_world.transpose() * t;
-
-        // Monte Carlo covariance as the seed: EPnP on 1000 subsets of 8 inliers.
-        std::vector<mavloc::Vec2> x(object.size());
-        std::vector<mavloc::Vec3> X(object.size());
-        for (size_t i = 0; i < object.size(); ++i) {
-          x[i] = mavloc::Vec2((pixels[i].x - undistorted.cx) / undistorted.fx, (pixels[i].y - undistorted.cy) / undistorted.fy);
-          X[i] = mavloc::Vec3(object[i].x, object[i].y, object[i].z);
-        }
-        mavloc::MonteCarloCovarianceOptions mc;
-        mc.subset_solver = mavloc::SubsetSolver::kEPnP;
-        mc.scale_to_full_set = false;
-        mc.focal_px = undistorted.fx;
-        const mavloc::EnuYawCovariance cov = mavloc::MonteCarloEnuYawCovariance(
-            x.data(), X.data(), inliers.data(), static_cast<int>(inliers.size()), local, mc,
-            Clock::now() + std::chrono::hours(1), rng, camera_info.body_from_cam);
-        mavloc::Pose world = local;
-        world.position += origin;
-        mavloc::seed::SetPose(world, geodesy, camera_info.body_from_cam, &r);
-        r.source = mavloc::PoseSource::kGlobal;
-        r.covariance = cov.covariance;
-        r.status = cov.valid ? mavloc::PoseStatus::kOk : mavloc::PoseStatus::kUncertain;
-        t_pnp = MsSince(ts);
-      }();
+      FrameStats st;
+      LocalizeFrame(ctx, fr, baseline, &r, &st);
       r.ms = MsSince(t0);
       const double cpu_ms = ProcessCpuMs() - cpu0;
       cpu_frame_ms.push_back(cpu_ms);
-      if (t_frame > 0) frame_asift_ms.push_back(t_frame);
-      if (t_match > 0) match_ms.push_back(t_match);
-      if (t_pnp > 0) pnp_ms.push_back(t_pnp);
+      if (st.frame_ms > 0) frame_asift_ms.push_back(st.frame_ms);
+      if (st.match_ms > 0) match_ms.push_back(st.match_ms);
+      if (st.pnp_ms > 0) pnp_ms.push_back(st.pnp_ms);
       std::fprintf(stderr,
                    "frame %lld: %s %s inliers %d | frame ASIFT %.0f ms (%zu features), cutout ASIFT %.0f ms, "
                    "FLANN %.0f ms (%zu matches, %zu 2D-3D), PnP %.0f ms | %.0f ms (CPU %.0f ms)%s\n",
-                   r.frame_id, mavloc::ToString(r.status), r.cutout.c_str(), r.inliers, t_frame, num_frame_features,
-                   t_cutouts, t_match, num_matches, num_2d3d, t_pnp, r.ms, cpu_ms,
-                   true_2px < 0 ? ""
-                                : (" | true pose: " + std::to_string(true_2px) + " within 2 px, " +
-                                   std::to_string(true_8px) + " within 8 px; candidates (seen share/matches/true):" +
-                                   truth_candidates).c_str());
+                   r.frame_id, mavloc::ToString(r.status), r.cutout.c_str(), r.inliers, st.frame_ms, st.frame_features,
+                   st.cutouts_ms, st.match_ms, st.matches, st.matches_2d3d, st.pnp_ms, r.ms, cpu_ms,
+                   st.true_2px < 0 ? ""
+                                : (" | true pose: " + std::to_string(st.true_2px) + " within 2 px, " +
+                                   std::to_string(st.true_8px) + " within 8 px; candidates (seen share/matches/true):" +
+                                   st.truth_candidates).c_str());
       rows.push_back(r);
     }
     mavloc::WritePoses(o.out_path, rows);

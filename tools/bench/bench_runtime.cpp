@@ -28,6 +28,7 @@
 #include "runtime/budget.h"
 #include "runtime/frame_source.h"
 #include "runtime/localizer.h"
+#include "runtime/odometry.h"
 #include "runtime/pipeline.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
@@ -47,6 +48,7 @@ struct PipelineRun {
   long long frames = 0;
   double wall_s = 0;
   long long by_status[8] = {};
+  long long by_source[3] = {};
   std::string poses_path;
 };
 
@@ -121,11 +123,17 @@ int RunRuntime(const Args& args) {
       PipelineOptions po;
       po.threads = run.threads;
       po.ring_slots = p.ring_slots;
-      const PipelineStats stats = RunPipeline(source, front, localizer, sink, p, po, &run.counters);
+      // As mavloc-localize: visual odometry + tracker when the profile says so.
+      std::unique_ptr<TrackingStage> tracking;
+      if (p.tracking)
+        tracking = std::make_unique<TrackingStage>(p, camera, localizer.undistorted(), localizer.geodesy());
+      const PipelineStats stats =
+          RunPipeline(source, front, localizer, sink, p, po, &run.counters, tracking.get());
       sink.Close();
       run.frames += stats.frames;
       run.wall_s += stats.wall_s;
       for (int s = 0; s < 8; ++s) run.by_status[s] += stats.by_status[s];
+      for (int s = 0; s < 3; ++s) run.by_source[s] += stats.by_source[s];
       std::fprintf(stderr, "mavloc-bench runtime: run %d, %s: %lld frames in %.2f s\n", rep, run.label.c_str(),
                    stats.frames, stats.wall_s);
     }
@@ -133,7 +141,7 @@ int RunRuntime(const Args& args) {
   const ProcessMemory memory_after_runs = ReadProcessMemory();
 
   // ---- heap allocations per frame in steady state ----
-  long long capture_allocs = 0, front_allocs = 0, solve_allocs = 0;
+  long long capture_allocs = 0, front_allocs = 0, solve_allocs = 0, tracking_allocs = 0;
   int counted_frames = 0, solve_frames = 0;
   {
     RuntimeProfile p = profile;
@@ -162,12 +170,29 @@ int RunRuntime(const Args& args) {
     PoseRecord record;
     Localizer::PrepareRecord(&record);
     StageTimes times;
-    localizer.ResetPrior();
-    for (const auto& f : prepared) localizer.Solve(*f, &record, &times);  // warm-up pass
-    localizer.ResetPrior();
-    StartCountingAllocations();
-    for (const auto& f : prepared) localizer.Solve(*f, &record, &times);
-    solve_allocs = StopCountingAllocations();
+    std::unique_ptr<TrackingStage> tracking;
+    if (p.tracking) tracking = std::make_unique<TrackingStage>(p, camera, localizer.undistorted(), localizer.geodesy());
+    // Pass 0 warms up; pass 1 is counted, solver and tracking apart. The
+    // tracker sees the jump from the last frame back to the first (it
+    // re-initialises, a path the flight exercises too).
+    for (int pass = 0; pass < 2; ++pass) {
+      localizer.ResetPrior();
+      for (const auto& f : prepared) {
+        if (tracking) {
+          if (pass == 1) StartCountingAllocations();
+          tracking->RunOdometry(*f, &times);
+          if (pass == 1) tracking_allocs += StopCountingAllocations();
+        }
+        if (pass == 1) StartCountingAllocations();
+        localizer.Solve(*f, &record, &times);
+        if (pass == 1) solve_allocs += StopCountingAllocations();
+        if (tracking) {
+          if (pass == 1) StartCountingAllocations();
+          tracking->Fuse(*f, &record, &times);
+          if (pass == 1) tracking_allocs += StopCountingAllocations();
+        }
+      }
+    }
     solve_frames = static_cast<int>(prepared.size());
   }
 
@@ -175,10 +200,10 @@ int RunRuntime(const Args& args) {
   std::ostringstream text;
   text << "### Runtime: mavloc-localize's pipeline on " << flight_id << "\n\n"
        << Fmt("Tile: %zu cutouts, %zu features, %.1f MB. Profile: budget %s, max_keypoints %d, max_candidates %d; "
-              "%d run(s) per configuration, alternated.\n\n",
+              "tracking %s; %d run(s) per configuration, alternated.\n\n",
               tile->num_cutouts(), tile->num_features(), tile->file_bytes() / 1e6,
               profile.budget_ms > 0 ? Fmt("%.0f ms", profile.budget_ms).c_str() : "unlimited", profile.max_keypoints,
-              profile.max_candidates, repeats);
+              profile.max_candidates, profile.tracking ? "on (VO + filter, as mavloc-localize)" : "off", repeats);
   Table stages;
   stages.header = {"stage"};
   for (const auto& r : runs) {
@@ -201,7 +226,7 @@ int RunRuntime(const Args& args) {
        << stages.Markdown() << "\n";
 
   Table throughput;
-  throughput.header = {"configuration", "frames", "wall s", "frames/s", "ok", "statuses"};
+  throughput.header = {"configuration", "frames", "wall s", "frames/s", "ok", "ok global / tracked", "statuses"};
   for (const auto& rp : runs) {
     const PipelineRun& r = *rp;
     std::string statuses;
@@ -211,7 +236,8 @@ int RunRuntime(const Args& args) {
                     std::to_string(r.by_status[s]);
     throughput.rows.push_back({r.label, Fmt("%lld", r.frames), Fmt("%.2f", r.wall_s),
                                Fmt("%.2f", r.wall_s > 0 ? r.frames / r.wall_s : 0.0),
-                               Fmt("%lld", r.by_status[static_cast<int>(PoseStatus::kOk)]), statuses});
+                               Fmt("%lld", r.by_status[static_cast<int>(PoseStatus::kOk)]),
+                               Fmt("%lld / %lld", r.by_source[1], r.by_source[2]), statuses});
   }
   text << "Throughput\n\n" << throughput.Markdown() << "\n";
 
@@ -226,6 +252,9 @@ int RunRuntime(const Args& args) {
                             Fmt("%.1f", counted_frames ? double(front_allocs) / counted_frames : 0.0)});
   resources.rows.push_back({"heap allocations per frame: solver (candidates to output)",
                             Fmt("%.2f", solve_frames ? double(solve_allocs) / solve_frames : 0.0)});
+  resources.rows.push_back({"heap allocations per frame: odometry + tracking",
+                            profile.tracking ? Fmt("%.2f", solve_frames ? double(tracking_allocs) / solve_frames : 0.0)
+                                             : std::string("- (tracking off)")});
   resources.rows.push_back({"resident memory before the tile (VmRSS MB)", Fmt("%.1f", memory_before_tile.resident_mb)});
   resources.rows.push_back({"peak resident memory after the runs (VmHWM MB)", Fmt("%.1f", memory_after_runs.peak_resident_mb)});
   resources.rows.push_back({"tile file (MB, mapped)", Fmt("%.1f", tile->file_bytes() / 1e6)});

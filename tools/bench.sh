@@ -2,14 +2,15 @@
 # Benchmarks of issue 6, end to end, and BENCHMARKS.md regenerated from them.
 #   tools/bench.sh [--preset tiny|small|zurich] [--out DIR] [--trials N]
 #                  [--no-solvers] [--no-peers] [--no-colmap] [--seed-max-frames N]
-#                  [--report-only]
+#                  [--reuse-peers] [--report-only]
 # Builds with -DMAVLOC_BENCHMARKS=ON into build-bench/ (MAVLOC_BENCH_BUILD_DIR
 # overrides), synthesizes and builds the preset under DIR (default out/bench)
 # if missing, runs every mavloc-bench subcommand pinned to cores 0,1
 # (taskset), the peers when their programs exist (mavloc-seed-baseline,
 # tools/colmap_peer.sh + colmap), writes the tables to DIR/tables_<preset>/
 # and regenerates BENCHMARKS.md at the repo root from every preset's tables
-# found under DIR (--report-only: only that). docs/benchmarks.md explains the
+# found under DIR (--report-only: only that; --reuse-peers: keep the peers'
+# poses.csv of an earlier run of this preset instead of running them again). docs/benchmarks.md explains the
 # tables; tools/bench/notes.md (hand-written: why a target is missed and what
 # would close it) is copied into BENCHMARKS.md.
 set -euo pipefail
@@ -21,6 +22,7 @@ SOLVERS=1
 PEERS=1
 COLMAP=1
 REPORT_ONLY=0
+REUSE_PEERS=0
 SEED_MAX_FRAMES=0
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -31,8 +33,9 @@ while [ $# -gt 0 ]; do
     --no-peers) PEERS=0; shift ;;
     --no-colmap) COLMAP=0; shift ;;
     --report-only) REPORT_ONLY=1; shift ;;
+    --reuse-peers) REUSE_PEERS=1; shift ;;
     --seed-max-frames) SEED_MAX_FRAMES="$2"; shift 2 ;;
-    -h|--help) sed -n 2,15p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,17p "$0"; exit 0 ;;
     *) echo "bench: unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -92,11 +95,14 @@ echo "bench: builder"
 "${PIN[@]}" "$BIN/mavloc-bench" builder --work "$WORK" --db "$TILE" --out "$TABLES" >/dev/null
 
 # ---- peers ----
-METHODS=(--method "mavloc=$TABLES/runtime_poses_1t.csv" --note "mavloc=1 thread, default profile (budget 200 ms)"
+METHODS=(--method "mavloc=$TABLES/runtime_poses_1t.csv" --note "mavloc=1 thread, default profile (budget 200 ms, tracking on)"
          --method "mavloc-unlimited=$TABLES/runtime_poses_1t_unlimited.csv" --note "mavloc-unlimited=1 thread, budget unlimited (--deterministic)"
          --method "mavloc-2threads=$TABLES/runtime_poses_2t.csv" --note "mavloc-2threads=2 threads, budget 200 ms; ms includes the wait in the ring")
-rm -f "$TABLES/peers.txt"
-if [ "$PEERS" = 1 ] && [ -x "$BIN/mavloc-seed-baseline" ]; then
+[ "$REUSE_PEERS" = 1 ] || rm -f "$TABLES/peers.txt"
+if [ "$PEERS" = 1 ] && [ "$REUSE_PEERS" = 1 ] && [ -f "$TABLES/seed_poses.csv" ]; then
+  echo "bench: seed baseline: poses of an earlier run reused (--reuse-peers)"
+  METHODS+=(--method "seed=$TABLES/seed_poses.csv" --note "seed=stock OpenCV ASIFT, cutout features cached")
+elif [ "$PEERS" = 1 ] && [ -x "$BIN/mavloc-seed-baseline" ]; then
   echo "bench: seed baseline (stock OpenCV ASIFT + FLANN + EPnP RANSAC; slow by design)"
   EXTRA=()
   [ "$SEED_MAX_FRAMES" -gt 0 ] && EXTRA=(--max-frames "$SEED_MAX_FRAMES")
@@ -110,7 +116,10 @@ if [ "$PEERS" = 1 ] && [ -x "$BIN/mavloc-seed-baseline" ]; then
 else
   echo "bench: seed baseline skipped (no $BIN/mavloc-seed-baseline: tools/seed_baseline_main.cpp not there yet)" | tee -a "$TABLES/peers.txt"
 fi
-if [ "$PEERS" = 1 ] && [ "$COLMAP" = 1 ] && [ -x "$ROOT/tools/colmap_peer.sh" ] && command -v colmap >/dev/null 2>&1; then
+if [ "$PEERS" = 1 ] && [ "$COLMAP" = 1 ] && [ "$REUSE_PEERS" = 1 ] && [ -f "$TABLES/colmap_poses.csv" ]; then
+  echo "bench: COLMAP peer: poses of an earlier run reused (--reuse-peers)"
+  METHODS+=(--method "colmap=$TABLES/colmap_poses.csv" --note "colmap=COLMAP 3.8 CPU, 2 threads; ms = registration wall / frames")
+elif [ "$PEERS" = 1 ] && [ "$COLMAP" = 1 ] && [ -x "$ROOT/tools/colmap_peer.sh" ] && command -v colmap >/dev/null 2>&1; then
   echo "bench: COLMAP peer (slow on 2 cores)"
   set +e
   MAVLOC_BUILD_DIR="$BUILD" "${PIN[@]}" "$ROOT/tools/colmap_peer.sh" --dataset "$DATA" --work "$WORK" --flight "$FLIGHT" \

@@ -118,12 +118,16 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
         const Mat3& R = res.motion.rotation;
         const Vec3& t = res.motion.translation;
         int shared = 0;
+        const double sin_min_parallax = std::sin(DegToRad(options_.min_parallax_deg));
         for (int i = 0; i < m; ++i) {
           if (!inlier_mask_[static_cast<size_t>(i)]) continue;
           double d1 = 0, d2 = 0;
           const Vec3 h1(x1_[static_cast<size_t>(i)].x(), x1_[static_cast<size_t>(i)].y(), 1.0);
           const Vec3 h2(x2_[static_cast<size_t>(i)].x(), x2_[static_cast<size_t>(i)].y(), 1.0);
           if (!TriangulateDepths(R, t, h1, h2, &d1, &d2) || !(d1 > 0) || !(d2 > 0)) continue;
+          // Depths from nearly parallel rays are too noisy (and skewed) for the ratio.
+          const Vec3 r1 = R * h1;
+          if (r1.cross(h2).norm() < sin_min_parallax * r1.norm() * h2.norm()) continue;
           current_depth_[static_cast<size_t>(match_query_[static_cast<size_t>(i)])] = static_cast<float>(d2);
           const float before = previous_depth_[static_cast<size_t>(match_db_[static_cast<size_t>(i)])];
           if (previous_depths_valid_ && std::isfinite(before)) ratios_[static_cast<size_t>(shared++)] = before / static_cast<float>(d1);
@@ -141,7 +145,11 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
             const double mad = r[shared / 2];
             const double rel_sigma = 1.4826 * mad / med / std::sqrt(static_cast<double>(shared));
             ratio = med;
-            rel_var = rel_sigma * rel_sigma;
+            // The points share the motions' errors: a wrong translation
+            // direction biases every depth alike, so the directions'
+            // uncertainty of both steps adds to the ratio's own spread.
+            const double t_var = res.covariance_valid ? res.translation_covariance.trace() : 0.01;
+            rel_var = rel_sigma * rel_sigma + t_var + previous_translation_var_;
             kept = true;
           }
         }
@@ -150,9 +158,15 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
         // wrong planar twin, few shared points) must not rescale the rest
         // of the chain.
         const double cv_ratio = previous_step_dt_s_ > 0 && dt > 0 ? dt / previous_step_dt_s_ : 1.0;
+        const double var_cv = options_.speed_change_sigma * options_.speed_change_sigma;
+        const double var_obs = rel_var + options_.ratio_floor_sigma * options_.ratio_floor_sigma;
+        // An observed ratio far from constant speed is taken for a failure
+        // of the three-view estimate (gate 2.5 sigma), not a real change.
+        if (kept && std::abs(std::log(ratio / cv_ratio)) > 2.5 * std::sqrt(var_obs + var_cv)) {
+          kept = false;
+          rel_var = options_.chain_break_relative_sigma * options_.chain_break_relative_sigma;
+        }
         if (kept) {
-          const double var_obs = rel_var + options_.ratio_floor_sigma * options_.ratio_floor_sigma;
-          const double var_cv = options_.speed_change_sigma * options_.speed_change_sigma;
           const double w = var_cv / (var_obs + var_cv);
           ratio = std::exp(w * std::log(ratio) + (1 - w) * std::log(cv_ratio));
           rel_var = var_obs * var_cv / (var_obs + var_cv);
@@ -181,6 +195,7 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
         depths_valid_next = true;
         motion_valid_next = true;
         previous_motion_ = res.motion;
+        previous_translation_var_ = res.covariance_valid ? res.translation_covariance.trace() : 0.01;
       } else if (res.status == RelativePoseStatus::kNoParallax) {
         vo.rotation_valid = true;
         vo.cam2_from_cam1 = res.motion.rotation;

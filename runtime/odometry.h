@@ -10,7 +10,7 @@
 // every inlier is triangulated, and the depths in the previous frame from
 // the previous pair and from this pair (each with a unit baseline) give the
 // ratio of the two step lengths (median over the points seen in all three
-// frames), fused with a constant-speed prior. A planar scene (a facade filling the view) has two motions that
+// frames), fused with a constant-speed prior (and gated by it). A planar scene (a facade filling the view) has two motions that
 // fit every point: the one closer to the previous step's motion is taken
 // (or, without one, the one with the smaller rotation: at the frame rate
 // the drone turns little). Where that chain breaks (too few shared points, no parallax, a
@@ -53,9 +53,10 @@ struct OdometryOptions {
   int min_matches = 20;             // fewer: no VO for this frame
   double max_frame_gap_s = 2.0;     // an older previous frame is not used
   int min_shared_points = 8;        // three-view step-length ratio needs this many
+  double min_parallax_deg = 2.0;    // points triangulated from rays closer than this are not used for it
   double max_step_ratio = 4.0;      // ratios outside [1/r, r] break the chain
   double chain_break_relative_sigma = 0.3;  // step-length uncertainty when carried over
-  double ratio_floor_sigma = 0.1;    // relative, added to the three-view ratio's own spread
+  double ratio_floor_sigma = 0.05;   // relative, added to the three-view ratio's own spread
   double speed_change_sigma = 0.2;   // relative speed change between consecutive steps (prior)
 
   std::string Check() const;
@@ -101,6 +102,7 @@ class FrameOdometry {
   // (rotation only when the previous step had no translation).
   RelativeMotion previous_motion_;
   bool previous_motion_valid_ = false;
+  double previous_translation_var_ = 0;  // trace of its unit-translation covariance
   std::vector<float> previous_xy_;      // keypoints of previous_, x0 y0 x1 y1 ...
   std::vector<float> previous_depth_;   // depth of previous_'s features in its frame, units of the previous step; NaN: none
   std::vector<float> current_depth_;

@@ -15,6 +15,8 @@
 
 #include "common/random.h"
 #include "common/rotation.h"
+#include "runtime/features.h"
+#include "runtime/odometry.h"
 #include "runtime/relative_pose.h"
 #include "runtime/tracker.h"
 #include "tests/test_util.h"
@@ -664,6 +666,98 @@ TEST(Tracker, NoHeapAllocation) {
   }
   EXPECT_EQ(g_allocations.load() - before, 0);
   EXPECT_TRUE(tr.tracking());
+}
+
+// ---- frame-to-frame odometry on synthetic features -------------------------------------
+
+// Points on two facades with fixed random descriptors, seen by a camera
+// flying past at constant speed and turning slowly; each frame's FeatureSet
+// holds the visible points (0.3 px noise, a few flipped descriptor bits).
+struct FeatureWorld {
+  std::vector<Vec3> points;
+  std::vector<std::array<uint8_t, 32>> descriptors;
+};
+
+FeatureWorld MakeFeatureWorld(uint64_t& rng) {
+  FeatureWorld w;
+  for (int i = 0; i < 1500; ++i) {
+    const bool left = i % 2 == 0;
+    // Facade planes x = -8 and y = 12 (world, metres), texture everywhere on them.
+    const Vec3 X = left ? Vec3(-8, RandomUniform(rng, -5, 60), RandomUniform(rng, 0, 12))
+                        : Vec3(RandomUniform(rng, -20, 20), 30, RandomUniform(rng, 0, 12));
+    w.points.push_back(X);
+    std::array<uint8_t, 32> d;
+    for (auto& b : d) b = static_cast<uint8_t>(RandomU64(rng));
+    w.descriptors.push_back(d);
+  }
+  return w;
+}
+
+Pose CameraAt(int k) {
+  YawPitchRoll ypr;
+  ypr.yaw_deg = -20 + 1.5 * k;  // turning right slowly while flying north
+  ypr.pitch_deg = 2;
+  Pose p;
+  p.world_from_cam = WorldFromBody(ypr) * BodyFromCamDefault();
+  p.position = Vec3(0, 1.0 * k + 0.04 * k * k, 6);  // accelerating: steps 1.04 .. 1.88 m
+  return p;
+}
+
+void FillFeatures(uint64_t& rng, const FeatureWorld& w, const Pose& cam, const PinholeCamera& K, FeatureSet* fs) {
+  fs->Clear(FeatureType::kOrb);
+  for (size_t i = 0; i < w.points.size(); ++i) {
+    const Vec3 c = cam.CamFromWorld(w.points[i]);
+    if (c.z() < 1) continue;
+    const double u = K.fx * c.x() / c.z() + K.cx + 0.3 * RandomGaussian(rng);
+    const double v = K.fy * c.y() / c.z() + K.cy + 0.3 * RandomGaussian(rng);
+    if (u < 0 || v < 0 || u > K.width - 1 || v > K.height - 1) continue;
+    std::array<uint8_t, 32> d = w.descriptors[i];
+    for (int f = 0; f < 3; ++f) d[RandomIndex(rng, 32)] ^= static_cast<uint8_t>(1u << RandomIndex(rng, 8));
+    Keypoint kp;
+    kp.x = static_cast<float>(u);
+    kp.y = static_cast<float>(v);
+    if (!fs->Push(kp, d.data(), 32)) break;
+  }
+}
+
+TEST(FrameOdometry, MotionAndConsistentStepLengthsWithoutAllocation) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  const FeatureWorld world = MakeFeatureWorld(rng);
+  PinholeCamera K;
+  K.width = 640;
+  K.height = 360;
+  K.fx = K.fy = 558;
+  K.cx = 319.5;
+  K.cy = 179.5;
+  OdometryOptions o;
+  FrameOdometry vo(1500, K, o);
+  FeatureSet fs(1500);
+  std::vector<double> step_lengths;
+  long allocations = 0;
+  for (int k = 0; k < 12; ++k) {
+    FillFeatures(rng, world, CameraAt(k), K, &fs);
+    ASSERT_GT(fs.size(), 100) << k;
+    const long before = g_allocations.load();
+    const VoIncrement inc = vo.Process(fs, 0.5 * k, SteadyTime::max(), rng);
+    if (k >= 2) allocations += g_allocations.load() - before;
+    if (k == 0) {
+      EXPECT_FALSE(inc.rotation_valid);
+      continue;
+    }
+    ASSERT_TRUE(inc.translation_valid) << k << " " << ToString(vo.last_info().status);
+    const Pose a = CameraAt(k - 1), b = CameraAt(k);
+    const Mat3 R_true = b.world_from_cam.transpose() * a.world_from_cam;
+    EXPECT_LT(RotationAngleDeg(inc.cam2_from_cam1, R_true), 0.3) << k;
+    const Vec3 c_true = a.world_from_cam.transpose() * (b.position - a.position);
+    EXPECT_LT(AngleBetweenDeg(inc.cam2_in_cam1, c_true), 5.0) << k;
+    step_lengths.push_back(inc.cam2_in_cam1.norm() / c_true.norm());  // VO units per metre
+    if (k >= 2) EXPECT_TRUE(vo.last_info().chain_kept) << k;
+  }
+  // One VO unit along the whole chain although the speed changes (three-view ratios).
+  for (double l : step_lengths) EXPECT_NEAR(l / step_lengths.front(), 1.0, 0.08);
+  if (MAVLOC_COUNT_ALLOCATIONS) EXPECT_EQ(allocations, 0);
 }
 
 }  // namespace

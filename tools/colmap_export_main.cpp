@@ -16,6 +16,13 @@
 //     writes cameras.txt, images.txt (the cutouts' KNOWN poses as
 //     cam_from_world, relative to the tile origin), empty points3D.txt, for
 //     `colmap point_triangulator`.
+//   mavloc-colmap-export dense --db TILE --work WORKDIR --ids IDS --keypoints KPTS --out MODEL_DIR
+//     The fairer variant (docs/peers.md): instead of triangulating, every
+//     keypoint COLMAP extracted on a cutout gets the 3D point of the
+//     cutout's coordinate map at its pixel, as mavloc's tile does. KPTS:
+//     "image_id|rows|cols|HEX" rows (sqlite3: SELECT image_id, rows, cols,
+//     hex(data) FROM keypoints; float32 x, y (COLMAP pixels) + affine shape).
+//     Writes the same three files with the points and their 1-image tracks.
 //   mavloc-colmap-export poses --db TILE --flight FLIGHT_DIR --model TXT_DIR --out poses.csv
 //                              [--ms-per-frame X]
 //     The frames COLMAP registered (TXT_DIR/images.txt, names query/<frame_id>.png)
@@ -30,6 +37,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -40,6 +49,7 @@
 #include <string>
 #include <vector>
 
+#include "builder/coordinate_map.h"
 #include "builder/pipeline.h"
 #include "common/dataset_io.h"
 #include "common/error.h"
@@ -57,12 +67,13 @@ void Usage() {
                "usage: mavloc-colmap-export prepare --db TILE --work WORKDIR --flight FLIGHT_DIR --out CDIR\n"
                "                                   [--db-radius-m 30] [--pairs-per-frame 16]\n"
                "       mavloc-colmap-export model --db TILE --ids IDS --out MODEL_DIR\n"
+               "       mavloc-colmap-export dense --db TILE --work WORKDIR --ids IDS --keypoints KPTS --out MODEL_DIR\n"
                "       mavloc-colmap-export poses --db TILE --flight FLIGHT_DIR --model TXT_DIR --out poses.csv\n"
                "                                  [--ms-per-frame X]\n");
 }
 
 struct Args {
-  std::string command, tile, work, flight, out, ids, model;
+  std::string command, tile, work, flight, out, ids, model, keypoints;
   double db_radius_m = 30;
   int pairs_per_frame = 16;
   double ms_per_frame = 0;
@@ -206,6 +217,118 @@ void Model(const Args& a) {
                a.out.c_str());
 }
 
+// Float32 little-endian values from a hex string (sqlite3's hex(blob)).
+std::vector<float> FloatsFromHex(const std::string& hex, const std::string& path, int line_no) {
+  if (hex.size() % 8 != 0) throw InputError(path, line_no, 0, "keypoint blob is not a whole number of float32");
+  std::vector<float> out(hex.size() / 8);
+  auto nibble = [&](char c) -> uint32_t {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    throw InputError(path, line_no, 0, "not a hex digit in the keypoint blob");
+  };
+  for (size_t i = 0; i < out.size(); ++i) {
+    uint32_t bits = 0;
+    for (int b = 0; b < 4; ++b)  // bytes in file order, little-endian
+      bits |= (nibble(hex[i * 8 + 2 * b]) << 4 | nibble(hex[i * 8 + 2 * b + 1])) << (8 * b);
+    std::memcpy(&out[i], &bits, sizeof bits);
+  }
+  return out;
+}
+
+void Dense(const Args& a) {
+  const auto tile = mavloc::TileReader::Open(a.tile);
+  const mavloc::Vec3 origin = tile->origin();
+  std::map<std::string, size_t> cutout_by_name;
+  for (size_t i : mavloc::seed::RegularCutouts(*tile)) cutout_by_name[DbName(tile->cutout(i).id)] = i;
+  // image id -> (name, camera id)
+  std::map<int, std::pair<std::string, int>> id_rows;
+  {
+    std::ifstream in(a.ids);
+    if (!in) throw InputError(a.ids, "cannot open the image id list");
+    std::string line;
+    int line_no = 0;
+    while (std::getline(in, line)) {
+      ++line_no;
+      if (line.empty()) continue;
+      std::replace(line.begin(), line.end(), '|', ' ');
+      std::istringstream s(line);
+      int image_id = 0, camera_id = 0;
+      std::string name;
+      if (!(s >> image_id >> name >> camera_id)) throw InputError(a.ids, line_no, 0, "expected image_id|name|camera_id");
+      if (cutout_by_name.count(name)) id_rows[image_id] = {name, camera_id};
+    }
+  }
+  std::ifstream in(a.keypoints);
+  if (!in) throw InputError(a.keypoints, "cannot open the keypoint list");
+  std::string images_text, points_text;
+  std::map<int, mavloc::seed::ColmapCamera> cameras;
+  long long next_point = 1, num_images = 0;
+  std::string line;
+  int line_no = 0;
+  while (std::getline(in, line)) {
+    ++line_no;
+    if (line.empty()) continue;
+    std::replace(line.begin(), line.end(), '|', ' ');
+    std::istringstream s(line);
+    int image_id = 0, rows = 0, cols = 0;
+    std::string hex;
+    if (!(s >> image_id >> rows >> cols)) throw InputError(a.keypoints, line_no, 0, "expected image_id|rows|cols|hex");
+    s >> hex;  // empty for an image without keypoints
+    const auto it = id_rows.find(image_id);
+    if (it == id_rows.end()) continue;  // a query frame
+    const std::vector<float> kp = FloatsFromHex(hex, a.keypoints, line_no);
+    if (cols < 2 || kp.size() != static_cast<size_t>(rows) * cols)
+      throw InputError(a.keypoints, line_no, 0, "blob size does not match rows x cols");
+    const mavloc::TileCutoutView c = tile->cutout(cutout_by_name.at(it->second.first));
+    const mavloc::CoordinateMap map = mavloc::ReadCoordinateMapExr(
+        mavloc::CoordinateMapPath(a.work, std::string(tile->panorama(c.panorama).id), std::string(c.id)));
+    mavloc::PinholeCamera pin;
+    pin.width = static_cast<int>(c.width);
+    pin.height = static_cast<int>(c.height);
+    pin.fx = c.fx;
+    pin.fy = c.fy;
+    pin.cx = c.cx;
+    pin.cy = c.cy;
+    cameras[it->second.second] = mavloc::seed::ColmapCameraFromPinhole(it->second.second, pin);
+    const mavloc::seed::ColmapImage im =
+        mavloc::seed::ColmapImageFromPose(image_id, it->second.second, it->second.first, c.world_from_cam, origin);
+    std::vector<mavloc::seed::ColmapImage> one{im};
+    char buf[256];
+    std::string points2d;
+    for (int k = 0; k < rows; ++k) {
+      const float x = kp[k * cols], y = kp[k * cols + 1];  // COLMAP pixels
+      mavloc::Vec3 X;
+      long long id = -1;
+      if (mavloc::seed::WorldPointAtPixel(map, cv::Point2f(x - 0.5f, y - 0.5f), &X)) {
+        id = next_point++;
+        X -= origin;
+        std::snprintf(buf, sizeof buf, "%lld %.6f %.6f %.6f 128 128 128 0 %d %d\n", id, X.x(), X.y(), X.z(), image_id, k);
+        points_text += buf;
+      }
+      std::snprintf(buf, sizeof buf, "%s%.6f %.6f %lld", k ? " " : "", x, y, id);
+      points2d += buf;
+    }
+    const mavloc::Quat& q = im.cam_from_world;
+    std::snprintf(buf, sizeof buf, "%d %.17g %.17g %.17g %.17g %.17g %.17g %.17g %d ", image_id, q.w(), q.x(), q.y(), q.z(),
+                  im.t_cam_from_world.x(), im.t_cam_from_world.y(), im.t_cam_from_world.z(), it->second.second);
+    images_text += buf + it->second.first + "\n" + points2d + "\n";
+    ++num_images;
+  }
+  if (num_images == 0) throw InputError(a.keypoints, "no keypoints of a regular cutout of the tile");
+  fs::create_directories(a.out);
+  std::vector<mavloc::seed::ColmapCamera> camera_list;
+  for (const auto& [id, cam] : cameras) camera_list.push_back(cam);
+  mavloc::seed::WriteColmapCameras((fs::path(a.out) / "cameras.txt").string(), camera_list);
+  mavloc::WriteFileAtomic((fs::path(a.out) / "images.txt").string(),
+                          "# IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME / POINTS2D[] as (X, Y, POINT3D_ID)\n" +
+                              images_text);
+  mavloc::WriteFileAtomic((fs::path(a.out) / "points3D.txt").string(),
+                          "# POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n" + points_text);
+  std::fprintf(stderr, "mavloc-colmap-export: dense model of %lld cutouts, %lld points from the coordinate maps in %s\n",
+               num_images, next_point - 1, a.out.c_str());
+}
+
 void Poses(const Args& a) {
   const auto tile = mavloc::TileReader::Open(a.tile);
   const mavloc::Geodesy geodesy{std::string(tile->crs())};
@@ -262,6 +385,7 @@ int main(int argc, char** argv) {
     else if (k == "--out") a.out = v;
     else if (k == "--ids") a.ids = v;
     else if (k == "--model") a.model = v;
+    else if (k == "--keypoints") a.keypoints = v;
     else if (k == "--db-radius-m") a.db_radius_m = std::atof(v.c_str());
     else if (k == "--pairs-per-frame") a.pairs_per_frame = std::atoi(v.c_str());
     else if (k == "--ms-per-frame") a.ms_per_frame = std::atof(v.c_str());
@@ -273,6 +397,8 @@ int main(int argc, char** argv) {
   }
   const bool ok = (a.command == "prepare" && !a.tile.empty() && !a.work.empty() && !a.flight.empty() && !a.out.empty()) ||
                   (a.command == "model" && !a.tile.empty() && !a.ids.empty() && !a.out.empty()) ||
+                  (a.command == "dense" && !a.tile.empty() && !a.work.empty() && !a.ids.empty() &&
+                   !a.keypoints.empty() && !a.out.empty()) ||
                   (a.command == "poses" && !a.tile.empty() && !a.flight.empty() && !a.model.empty() && !a.out.empty());
   if (!ok) {
     std::fprintf(stderr, "mavloc-colmap-export: missing or unknown arguments for '%s'\n", a.command.c_str());
@@ -282,6 +408,7 @@ int main(int argc, char** argv) {
   try {
     if (a.command == "prepare") Prepare(a);
     else if (a.command == "model") Model(a);
+    else if (a.command == "dense") Dense(a);
     else Poses(a);
     return 0;
   } catch (const InputError& e) {

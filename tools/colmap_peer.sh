@@ -8,7 +8,7 @@
 #   tools/colmap_peer.sh --dataset DIR --work WORKDIR --flight ID --out poses.csv
 #                        [--db TILE] [--colmap-work DIR] [--threads 2]
 #                        [--pairs-per-frame 16] [--db-radius-m 30]
-#                        [--min-inliers 30] [--reuse-model]
+#                        [--min-inliers 30] [--reuse-model] [--dense-model]
 #
 #   --work         the builder's work directory of the tile (cutouts/ PNGs)
 #   --db           the tile (default: WORKDIR without its ".work" suffix, the
@@ -18,6 +18,8 @@
 #   --min-inliers  COLMAP's --Mapper.abs_pose_min_num_inliers (its default 30)
 #   --reuse-model  keep CDIR's model of an earlier run with the same tile and
 #                  register the frames again (to try registration settings)
+#   --dense-model  the fairer variant: no triangulation; every cutout keypoint
+#                  gets its coordinate-map 3D point, as in mavloc's tile
 #   programs from ${MAVLOC_BUILD_DIR:-build}/bin (mavloc-colmap-export).
 #
 # Time per frame (poses.csv `ms`) = wall time of the registration stage
@@ -29,7 +31,8 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 BIN="${MAVLOC_BUILD_DIR:-$ROOT/build}/bin"
 DATASET="" WORK="" FLIGHT="" OUT="" TILE="" CW="" THREADS=2 PAIRS=16 RADIUS=30 MIN_INLIERS=30 REUSE=0
-usage() { sed -n '8,25p' "$0" >&2; }
+usage() { sed -n '8,27p' "$0" >&2; }
+DENSE=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --dataset) DATASET="$2"; shift 2 ;;
@@ -43,6 +46,7 @@ while [ $# -gt 0 ]; do
     --db-radius-m) RADIUS="$2"; shift 2 ;;
     --min-inliers) MIN_INLIERS="$2"; shift 2 ;;
     --reuse-model) REUSE=1; shift ;;
+    --dense-model) DENSE=1; shift ;;
     -h|--help) usage; exit 0 ;;
     *) echo "colmap_peer: unknown option $1" >&2; usage; exit 2 ;;
   esac
@@ -94,13 +98,19 @@ if [ "$REUSE" = 0 ]; then
 run feature_extractor --database_path "$CW/database.db" --image_path "$CW/images" \
   --image_list_path "$CW/db_list.txt" --ImageReader.camera_model PINHOLE --ImageReader.single_camera 1 \
   --ImageReader.camera_params "$(cat "$CW/db_camera.txt")" "${SIFT_X[@]}"
-run matches_importer --database_path "$CW/database.db" --match_list_path "$CW/db_pairs.txt" \
-  --match_type pairs "${SIFT_M[@]}"
 sqlite3 "$CW/database.db" "SELECT image_id, name, camera_id FROM images" >"$CW/db_ids.txt"
-"$BIN/mavloc-colmap-export" model --db "$TILE" --ids "$CW/db_ids.txt" --out "$CW/sparse/known"
-mkdir -p "$CW/sparse/triangulated"
-run point_triangulator --database_path "$CW/database.db" --image_path "$CW/images" \
-  --input_path "$CW/sparse/known" --output_path "$CW/sparse/triangulated" "${FIXED[@]}"
+if [ "$DENSE" = 1 ]; then
+  sqlite3 "$CW/database.db" "SELECT image_id, rows, cols, hex(data) FROM keypoints" >"$CW/db_keypoints.txt"
+  "$BIN/mavloc-colmap-export" dense --db "$TILE" --work "$WORK" --ids "$CW/db_ids.txt" \
+    --keypoints "$CW/db_keypoints.txt" --out "$CW/sparse/triangulated"
+else
+  run matches_importer --database_path "$CW/database.db" --match_list_path "$CW/db_pairs.txt" \
+    --match_type pairs "${SIFT_M[@]}"
+  "$BIN/mavloc-colmap-export" model --db "$TILE" --ids "$CW/db_ids.txt" --out "$CW/sparse/known"
+  mkdir -p "$CW/sparse/triangulated"
+  run point_triangulator --database_path "$CW/database.db" --image_path "$CW/images" \
+    --input_path "$CW/sparse/known" --output_path "$CW/sparse/triangulated" "${FIXED[@]}"
+fi
 cp "$CW/database.db" "$CW/database_model.db"
 else
   echo "colmap_peer: reusing the model in $CW" >&2

@@ -137,6 +137,17 @@ elif [ "$PEERS" = 1 ] && [ "$COLMAP" = 1 ] && [ -x "$ROOT/tools/colmap_peer.sh" 
 else
   echo "bench: COLMAP peer skipped (--no-peers / --no-colmap, or no tools/colmap_peer.sh / colmap program: tools/setup.sh --bench)" | tee -a "$TABLES/peers.txt"
 fi
+# Mean CPU ms per frame (process CPU, all threads), where each program reports it.
+cpu_of() { [ -f "$2" ] && sed -n "$3" "$2" | tail -1; }
+for spec in "mavloc runtime_cpu.txt s/^runtime_poses_1t.csv //p" \
+            "mavloc-unlimited runtime_cpu.txt s/^runtime_poses_1t_unlimited.csv //p" \
+            "mavloc-2threads runtime_cpu.txt s/^runtime_poses_2t.csv //p" \
+            "seed seed_baseline.log s/.*CPU median [0-9.]* ms, mean \([0-9.]*\) ms.*/\1/p" \
+            "colmap colmap_peer.log s/.* \([0-9.]*\) ms CPU per frame.*/\1/p"; do
+  read -r name file expr <<<"$spec"
+  v="$(cpu_of "$name" "$TABLES/$file" "$expr" || true)"
+  [ -n "$v" ] && METHODS+=(--cpu "$name=$v")
+done
 COMMON=()
 [ "$SEED_MAX_FRAMES" -gt 0 ] && COMMON=(--common-frames)
 "$BIN/mavloc-bench" compare --dataset "$DATA" --flight "$FLIGHT" "${METHODS[@]}" "${COMMON[@]}" --out "$TABLES" >/dev/null

@@ -29,6 +29,7 @@ struct Scored {
   FlightMetrics m;
   double ms_per_frame = 0;
   bool ms_given = false;
+  double cpu_ms_per_frame = 0;  // 0: unknown
 };
 
 }  // namespace
@@ -87,6 +88,12 @@ int RunCompare(const Args& args) {
     for (Scored& s : rows)
       if (s.name == spec.substr(0, eq)) s.note = spec.substr(eq + 1);
   }
+  for (const std::string& spec : args.All("cpu")) {
+    const size_t eq = spec.find('=');
+    if (eq == std::string::npos) throw InputError("arguments", "--cpu wants NAME=MS");
+    for (Scored& s : rows)
+      if (s.name == spec.substr(0, eq)) s.cpu_ms_per_frame = std::strtod(spec.c_str() + eq + 1, nullptr);
+  }
   if (rows.empty()) throw InputError("arguments", "at least one --method NAME=POSES.csv");
   const std::string reference_name = args.Get("reference", rows.front().name);
   const Scored* ref = nullptr;
@@ -96,17 +103,24 @@ int RunCompare(const Args& args) {
 
   Table table;
   table.header = {"method", "frames", "ok", "recall@(0.5 m, 5 deg)", "recall@(5 m, 10 deg)", "gross errors",
-                  "median pos err m", "ms per frame", "time / " + ref->name, "note"};
+                  "median pos err m", "wall ms per frame", "wall / " + ref->name, "CPU ms per frame",
+                  "CPU / " + ref->name, "note"};
+  auto cpu_ratio = [&](const Scored& s) {
+    return s.cpu_ms_per_frame > 0 && ref->cpu_ms_per_frame > 0 ? Fmt("%.1fx", s.cpu_ms_per_frame / ref->cpu_ms_per_frame)
+                                                                : std::string("-");
+  };
   for (const Scored& s : rows) {
     table.rows.push_back({s.name, Fmt("%d", s.m.frames), Fmt("%d", s.m.ok), Fmt("%.1f%%", 100 * s.m.recall[1]),
                           Fmt("%.1f%%", 100 * s.m.recall[3]), Fmt("%.1f%%", 100 * s.m.gross_error_rate),
                           s.m.ok ? Fmt("%.3f", s.m.median_position_m) : std::string("-"),
                           Fmt("%.1f%s", s.ms_per_frame, s.ms_given ? " (total / frames)" : ""),
                           ref->ms_per_frame > 0 ? Fmt("%.1fx", s.ms_per_frame / ref->ms_per_frame) : std::string("-"),
+                          s.cpu_ms_per_frame > 0 ? Fmt("%.1f", s.cpu_ms_per_frame) : std::string("-"), cpu_ratio(s),
                           s.note});
   }
   table.rows.push_back({"seed thesis (historical anchor)", "-", "-", "-", "45% recognised", "0% (100% precision)", "-",
                         "3200", ref->ms_per_frame > 0 ? Fmt("%.1fx", 3200.0 / ref->ms_per_frame) : std::string("-"),
+                        "-", "-",
                         "8-core laptop, 8 neighbours, ASIFT (DESIGN.md); not this machine or flight"});
 
   // The issue's targets.
@@ -115,9 +129,14 @@ int RunCompare(const Args& args) {
   const double ref_r05 = ref->m.recall[1], ref_r5 = ref->m.recall[3];
   for (const Scored& s : rows) {
     if (&s == ref) continue;
-    const double speedup = ref->ms_per_frame > 0 ? s.ms_per_frame / ref->ms_per_frame : 0;
+    // CPU time per frame where both are known (steady under the shared
+    // machine's load), else wall time.
+    const bool by_cpu = s.cpu_ms_per_frame > 0 && ref->cpu_ms_per_frame > 0;
+    const double speedup = by_cpu ? s.cpu_ms_per_frame / ref->cpu_ms_per_frame
+                                  : (ref->ms_per_frame > 0 ? s.ms_per_frame / ref->ms_per_frame : 0);
+    const char* basis = by_cpu ? " (CPU)" : " (wall)";
     if (s.name.find("seed") != std::string::npos) {
-      targets.rows.push_back({ref->name + " >= 30x faster per frame than " + s.name, Fmt("%.1fx", speedup),
+      targets.rows.push_back({ref->name + " >= 30x faster per frame than " + s.name, Fmt("%.1fx", speedup) + basis,
                               speedup >= 30 ? "met" : Fmt("missed by %.1fx (%.0f%% of the target)", 30 / std::max(speedup, 1e-9), 100 * speedup / 30)});
       const bool recall_ok = ref_r05 >= s.m.recall[1] && ref_r5 >= s.m.recall[3];
       targets.rows.push_back({ref->name + " recall >= " + s.name,
@@ -132,7 +151,7 @@ int RunCompare(const Args& args) {
                               Fmt("%.1f%% vs %.1f%%", 100 * ref_r5, 100 * s.m.recall[3]),
                               ref_r5 > s.m.recall[3] ? "met"
                                                      : Fmt("missed by %.1f points", 100 * (s.m.recall[3] - ref_r5))});
-      targets.rows.push_back({ref->name + " faster per frame than " + s.name, Fmt("%.1fx", speedup),
+      targets.rows.push_back({ref->name + " faster per frame than " + s.name, Fmt("%.1fx", speedup) + basis,
                               speedup > 1 ? "met" : Fmt("missed: %.2fx slower", 1 / std::max(speedup, 1e-9))});
     }
   }
@@ -144,7 +163,8 @@ int RunCompare(const Args& args) {
   text << "### Flight " << flight << ": mavloc and its peers on the same frames\n\n"
        << (args.Has("common-frames") ? Fmt("Scored on the %zu frames every method has a row for.\n\n", scored_truth.size()) : std::string())
        << "recall: share of all frames within the threshold (DATASET.md section 4); gross errors: share of ok frames "
-          "> 5 m or > 10 deg; ms per frame: median of the poses.csv `ms` column unless given.\n\n"
+          "> 5 m or > 10 deg; wall ms per frame: median of the poses.csv `ms` column unless given; CPU ms per frame: mean process CPU time "
+          "per frame (all threads) where the program reports it. Speed targets use CPU time where both sides have it.\n\n"
        << table.Markdown() << "\nTargets (issue 6)\n\n" << targets.Markdown() << "\n";
   Publish(args.Get("out"), "compare_" + flight, text.str());
   return 0;

@@ -16,6 +16,8 @@
 //  - with --dataset: the DATASET.md section 4 metrics (tools/evaluation.h).
 #include <chrono>
 #include <cstdio>
+#include <ctime>
+#include <fstream>
 #include <filesystem>
 #include <memory>
 #include <sstream>
@@ -47,10 +49,17 @@ struct PipelineRun {
   TimingCounters counters;
   long long frames = 0;
   double wall_s = 0;
+  double cpu_s = 0;  // process CPU time (all threads)
   long long by_status[8] = {};
   long long by_source[3] = {};
   std::string poses_path;
 };
+
+double ProcessCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
 
 CameraInfo FlightCamera(const std::string& flight) {
   FlightFolderSource source(flight);
@@ -127,8 +136,10 @@ int RunRuntime(const Args& args) {
       std::unique_ptr<TrackingStage> tracking;
       if (p.tracking)
         tracking = std::make_unique<TrackingStage>(p, camera, localizer.undistorted(), localizer.geodesy());
+      const double cpu0 = ProcessCpuSeconds();
       const PipelineStats stats =
           RunPipeline(source, front, localizer, sink, p, po, &run.counters, tracking.get());
+      run.cpu_s += ProcessCpuSeconds() - cpu0;
       sink.Close();
       run.frames += stats.frames;
       run.wall_s += stats.wall_s;
@@ -226,7 +237,8 @@ int RunRuntime(const Args& args) {
        << stages.Markdown() << "\n";
 
   Table throughput;
-  throughput.header = {"configuration", "frames", "wall s", "frames/s", "ok", "ok global / tracked", "statuses"};
+  throughput.header = {"configuration", "frames", "wall s", "frames/s", "CPU ms per frame", "ok", "ok global / tracked",
+                       "statuses"};
   for (const auto& rp : runs) {
     const PipelineRun& r = *rp;
     std::string statuses;
@@ -236,10 +248,18 @@ int RunRuntime(const Args& args) {
                     std::to_string(r.by_status[s]);
     throughput.rows.push_back({r.label, Fmt("%lld", r.frames), Fmt("%.2f", r.wall_s),
                                Fmt("%.2f", r.wall_s > 0 ? r.frames / r.wall_s : 0.0),
+                               Fmt("%.1f", r.frames > 0 ? 1e3 * r.cpu_s / r.frames : 0.0),
                                Fmt("%lld", r.by_status[static_cast<int>(PoseStatus::kOk)]),
                                Fmt("%lld / %lld", r.by_source[1], r.by_source[2]), statuses});
   }
-  text << "Throughput\n\n" << throughput.Markdown() << "\n";
+  // Mean CPU per frame for `compare --cpu` (tools/bench.sh reads it).
+  if (!out_dir.empty()) {
+    std::ofstream cpu(fs::path(out_dir) / "runtime_cpu.txt");
+    for (const auto& r : runs)
+      cpu << fs::path(r->poses_path).filename().string() << " "
+          << Fmt("%.2f", r->frames > 0 ? 1e3 * r->cpu_s / r->frames : 0.0) << "\n";
+  }
+  text << "Throughput (CPU ms per frame: process CPU time of the run, all threads, / frames)\n\n" << throughput.Markdown() << "\n";
 
   Table resources;
   resources.header = {"quantity", "value"};

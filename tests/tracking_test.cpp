@@ -15,7 +15,9 @@
 
 #include "common/random.h"
 #include "common/rotation.h"
+#include "common/geodesy.h"
 #include "runtime/features.h"
+#include "runtime/localizer.h"
 #include "runtime/odometry.h"
 #include "runtime/relative_pose.h"
 #include "runtime/tracker.h"
@@ -112,6 +114,10 @@ Scene MakeScene(uint64_t& rng, int n, double noise_px, double outlier_share, dou
 }
 
 Vec3 H(const Vec2& x) { return Vec3(x.x(), x.y(), 1); }
+
+bool PositiveDefinite(const Eigen::Matrix4d& c) {
+  return c.allFinite() && Eigen::LLT<Eigen::Matrix4d>(c).info() == Eigen::Success;
+}
 
 double AngleBetweenDeg(const Vec3& a, const Vec3& b) {
   return RadToDeg(std::acos(std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0)));
@@ -758,6 +764,94 @@ TEST(FrameOdometry, MotionAndConsistentStepLengthsWithoutAllocation) {
   // One VO unit along the whole chain although the speed changes (three-view ratios).
   for (double l : step_lengths) EXPECT_NEAR(l / step_lengths.front(), 1.0, 0.08);
   if (MAVLOC_COUNT_ALLOCATIONS) EXPECT_EQ(allocations, 0);
+}
+
+// ---- the pipeline stage: VO + filter rewriting the Localizer's records ------------------
+
+// Frames of the FeatureWorld flight through TrackingStage, with a "fix" from
+// the Localizer every 6th frame from frame 3 on (noisy truth), one wrong fix,
+// and the other frames failed (no_match) or corrupt (bad_frame).
+TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  const FeatureWorld world = MakeFeatureWorld(rng);
+  CameraInfo camera;
+  camera.camera.width = 640;
+  camera.camera.height = 360;
+  camera.camera.fx = camera.camera.fy = 558;
+  camera.camera.cx = 319.5;
+  camera.camera.cy = 179.5;
+  RuntimeProfile profile;
+  const Geodesy geodesy("EPSG:21781");
+  TrackingStage stage(profile, camera, camera.camera, geodesy);
+  PreparedFrame frame(profile.max_keypoints);
+  PoseRecord record;
+  Localizer::PrepareRecord(&record);
+  const Vec3 origin(683000, 247000, 400);
+  int first_tracked = -1, tracked = 0, global = 0, rejected = 0;
+  double worst_m = 0;
+  for (int k = 0; k < 24; ++k) {
+    Pose truth = CameraAt(k);
+    truth.position += origin;
+    frame.frame_id = k;
+    frame.t_s = 0.5 * k;
+    frame.bad = k == 16;
+    frame.mag_yaw_deg = -20 + 1.5 * k + 4.0 + RandomGaussian(rng);
+    FillFeatures(rng, world, CameraAt(k), camera.camera, &frame.features);
+    if (frame.bad) frame.features.Clear(FeatureType::kOrb);
+    // What Solve() would have written.
+    record = PoseRecord{};
+    Localizer::PrepareRecord(&record);
+    record.frame_id = k;
+    record.t_s = frame.t_s;
+    record.status = frame.bad ? PoseStatus::kBadFrame : PoseStatus::kNoMatch;
+    const bool fix = k >= 3 && k % 6 == 3;
+    if (fix) {
+      Mat4 cov;
+      record.world_from_cam = NoisyFix(rng, truth, &cov);
+      if (k == 15) record.world_from_cam.position += Vec3(10, 0, 0);  // a wrong fix
+      record.covariance = cov;
+      record.status = PoseStatus::kOk;
+      record.source = PoseSource::kGlobal;
+      record.has_pose = true;
+      record.inliers = 40;
+      record.cutout = "p0_c1";
+    }
+    StageTimes times;
+    stage.RunOdometry(frame, &times);
+    stage.Fuse(frame, &record, &times);
+    if (!stage.tracker().tracking()) {
+      EXPECT_EQ(first_tracked, -1) << "lost at frame " << k;
+      continue;
+    }
+    if (first_tracked < 0) first_tracked = k;
+    EXPECT_EQ(record.status, PoseStatus::kOk) << k;
+    EXPECT_TRUE(record.has_pose);
+    EXPECT_TRUE(PositiveDefinite(record.covariance)) << k;
+    const double err = (record.world_from_cam.position - truth.position).norm();
+    worst_m = std::max(worst_m, err);
+    if (record.source == PoseSource::kGlobal) {
+      ++global;
+      EXPECT_TRUE(fix);
+      EXPECT_EQ(record.cutout, "p0_c1");
+    } else {
+      ++tracked;
+      EXPECT_EQ(record.source, PoseSource::kTracked);
+      EXPECT_EQ(record.inliers, 0);
+      EXPECT_TRUE(record.cutout.empty());
+      if (fix) ++rejected;
+    }
+    EXPECT_NEAR(record.lat_deg, geodesy.Wgs84FromWorld(record.world_from_cam.position).x(), 1e-9);
+    EXPECT_GT(times[Stage::kOdometry], 0);
+  }
+  EXPECT_EQ(first_tracked, 9);  // the second fix (frame 9) starts the track
+  EXPECT_EQ(global, 2);         // frames 9 and 21; 15 was wrong
+  EXPECT_EQ(rejected, 1);
+  EXPECT_EQ(tracked, 24 - 9 - 2);
+  // Fixes of 0.6/0.8 m sigma every 3 s, a corrupt frame that breaks the VO
+  // chain in an accelerating flight (constant speed assumed across it).
+  EXPECT_LT(worst_m, 4.0);
 }
 
 }  // namespace

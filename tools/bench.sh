@@ -15,6 +15,7 @@
 # would close it) is copied into BENCHMARKS.md.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+ARGS="$*"
 PRESET=tiny
 OUT="$ROOT/out/bench"
 TRIALS=30
@@ -81,6 +82,7 @@ mkdir -p "$TABLES"
   echo "date_utc=$(date -u +%Y-%m-%dT%H:%M:%SZ)"
   echo "git=$(git -C "$ROOT" describe --always --dirty 2>/dev/null || echo unknown)"
   echo "load_at_start=$LOAD_START"
+  echo "args=$(echo "$ARGS" | sed 's/--out [^ ]*//; s/  */ /g; s/^ //; s/ $//')"
 } >"$TABLES/run.txt"
 
 # ---- mavloc-bench subcommands ----
@@ -192,7 +194,8 @@ HEAD
     [ -f "$T/runtime.md" ] || continue
     echo "## Preset $p ($(grep -h '^date_utc=' "$T/run.txt" | cut -d= -f2), git $(grep -h '^git=' "$T/run.txt" | cut -d= -f2), load average at start $(grep -h '^load_at_start=' "$T/run.txt" | cut -d= -f2))"
     echo
-    echo "Rerun: \`tools/bench.sh --preset $p\` (all of the below), or one table:"
+    RARGS="$(sed -n 's/^args=//p' "$T/run.txt")"
+    echo "Rerun: \`tools/bench.sh ${RARGS:---preset $p}\` (all of the below), or one table:"
     echo
     echo '```sh'
     echo "$RUN_PIN build-bench/bin/mavloc-bench runtime --db out/bench/$p.mavdb --flight out/bench/$p/flights/$FLIGHT --dataset out/bench/$p --out out/bench/tables_$p"

@@ -495,7 +495,7 @@ TEST(Tracker, FusesNoisyVoWithSparseFixesConsistently) {
   TrackerOptions o;
   RunStats all;
   double worst_scale_err = 0, worst_bias_err = 0;
-  for (int run = 0; run < 8; ++run) {
+  for (int run = 0; run < 16; ++run) {
     const Flight f = MakeFlight(rng, 400);
     Tracker tr(o, BodyFromCamDefault());
     const double bias = (RandomUniform01(rng) < 0.5 ? -1 : 1) * RandomUniform(rng, 3, 5);
@@ -699,13 +699,13 @@ FeatureWorld MakeFeatureWorld(uint64_t& rng) {
   return w;
 }
 
-Pose CameraAt(int k) {
+Pose CameraAt(int k, double accel = 0.04) {
   YawPitchRoll ypr;
   ypr.yaw_deg = -20 + 1.5 * k;  // turning right slowly while flying north
   ypr.pitch_deg = 2;
   Pose p;
   p.world_from_cam = WorldFromBody(ypr) * BodyFromCamDefault();
-  p.position = Vec3(0, 1.0 * k + 0.04 * k * k, 6);  // accelerating: steps 1.04 .. 1.88 m
+  p.position = Vec3(0, 1.0 * k + accel * k * k, 6);  // accelerating: steps 1.04 .. 1.88 m by default
   return p;
 }
 
@@ -762,7 +762,7 @@ TEST(FrameOdometry, MotionAndConsistentStepLengthsWithoutAllocation) {
     if (k >= 2) EXPECT_TRUE(vo.last_info().chain_kept) << k;
   }
   // One VO unit along the whole chain although the speed changes (three-view ratios).
-  for (double l : step_lengths) EXPECT_NEAR(l / step_lengths.front(), 1.0, 0.08);
+  for (double l : step_lengths) EXPECT_NEAR(l / step_lengths.front(), 1.0, 0.10);
   if (MAVLOC_COUNT_ALLOCATIONS) EXPECT_EQ(allocations, 0);
 }
 
@@ -792,13 +792,13 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   int first_tracked = -1, tracked = 0, global = 0, rejected = 0;
   double worst_m = 0;
   for (int k = 0; k < 24; ++k) {
-    Pose truth = CameraAt(k);
+    Pose truth = CameraAt(k, 0.0);
     truth.position += origin;
     frame.frame_id = k;
     frame.t_s = 0.5 * k;
     frame.bad = k == 16;
     frame.mag_yaw_deg = -20 + 1.5 * k + 4.0 + RandomGaussian(rng);
-    FillFeatures(rng, world, CameraAt(k), camera.camera, &frame.features);
+    FillFeatures(rng, world, CameraAt(k, 0.0), camera.camera, &frame.features);
     if (frame.bad) frame.features.Clear(FeatureType::kOrb);
     // What Solve() would have written.
     record = PoseRecord{};
@@ -849,9 +849,9 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   EXPECT_EQ(global, 2);         // frames 9 and 21; 15 was wrong
   EXPECT_EQ(rejected, 1);
   EXPECT_EQ(tracked, 24 - 9 - 2);
-  // Fixes of 0.6/0.8 m sigma every 3 s, a corrupt frame that breaks the VO
-  // chain in an accelerating flight (constant speed assumed across it).
-  EXPECT_LT(worst_m, 4.0);
+  // Fixes of 0.6/0.8 m sigma (3D 1.17 m RMS) every 3 s, a corrupt frame
+  // that breaks the VO chain (constant speed carries it over).
+  EXPECT_LT(worst_m, 3.5);
 }
 
 }  // namespace

@@ -123,6 +123,19 @@ TEST(ColmapExport, ImagesTextRoundTripAndPointCount) {
   EXPECT_THROW(seed::ReadColmapImages(dir.File("missing.txt")), InputError);
 }
 
+TEST(ColmapExport, KeypointBlobFromHex) {
+  // 1.0f = 0x3F800000, -2.5f = 0xC0200000, 320.5f = 0x43A04000, little-endian bytes.
+  const std::vector<float> v = seed::FloatsFromHexBlob("0000803F000020C00040A043", "k.txt", 3);
+  ASSERT_EQ(v.size(), 3u);
+  EXPECT_EQ(v[0], 1.0f);
+  EXPECT_EQ(v[1], -2.5f);
+  EXPECT_EQ(v[2], 320.5f);
+  EXPECT_TRUE(seed::FloatsFromHexBlob("", "k.txt", 1).empty());
+  EXPECT_EQ(seed::FloatsFromHexBlob("0000803f", "k.txt", 1).at(0), 1.0f);  // lower case
+  EXPECT_THROW(seed::FloatsFromHexBlob("0000803", "k.txt", 1), InputError);
+  EXPECT_THROW(seed::FloatsFromHexBlob("0000803G", "k.txt", 1), InputError);
+}
+
 // A coordinate map cast analytically: a camera in front of a vertical wall
 // (plane N = n0) with a sky band (no hit) at the top.
 CoordinateMap WallMap(const Pose& world_from_cam, const PinholeCamera& cam, const Vec3& origin, double wall_n,

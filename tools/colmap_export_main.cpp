@@ -37,8 +37,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdint>
-#include <cstring>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -217,25 +215,6 @@ void Model(const Args& a) {
                a.out.c_str());
 }
 
-// Float32 little-endian values from a hex string (sqlite3's hex(blob)).
-std::vector<float> FloatsFromHex(const std::string& hex, const std::string& path, int line_no) {
-  if (hex.size() % 8 != 0) throw InputError(path, line_no, 0, "keypoint blob is not a whole number of float32");
-  std::vector<float> out(hex.size() / 8);
-  auto nibble = [&](char c) -> uint32_t {
-    if (c >= '0' && c <= '9') return c - '0';
-    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
-    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-    throw InputError(path, line_no, 0, "not a hex digit in the keypoint blob");
-  };
-  for (size_t i = 0; i < out.size(); ++i) {
-    uint32_t bits = 0;
-    for (int b = 0; b < 4; ++b)  // bytes in file order, little-endian
-      bits |= (nibble(hex[i * 8 + 2 * b]) << 4 | nibble(hex[i * 8 + 2 * b + 1])) << (8 * b);
-    std::memcpy(&out[i], &bits, sizeof bits);
-  }
-  return out;
-}
-
 void Dense(const Args& a) {
   const auto tile = mavloc::TileReader::Open(a.tile);
   const mavloc::Vec3 origin = tile->origin();
@@ -277,7 +256,7 @@ void Dense(const Args& a) {
     s >> hex;  // empty for an image without keypoints
     const auto it = id_rows.find(image_id);
     if (it == id_rows.end()) continue;  // a query frame
-    const std::vector<float> kp = FloatsFromHex(hex, a.keypoints, line_no);
+    const std::vector<float> kp = mavloc::seed::FloatsFromHexBlob(hex, a.keypoints, line_no);
     if (cols < 2 || kp.size() != static_cast<size_t>(rows) * cols)
       throw InputError(a.keypoints, line_no, 0, "blob size does not match rows x cols");
     const mavloc::TileCutoutView c = tile->cutout(cutout_by_name.at(it->second.first));

@@ -1,6 +1,8 @@
 #include "tools/seed_peers.h"
 
 #include <algorithm>
+#include <cstdint>
+#include <cstring>
 #include <cmath>
 #include <fstream>
 #include <numeric>
@@ -139,6 +141,24 @@ void WriteEmptyColmapPoints(const std::string& path) {
                   "# 3D point list with one line of data per point:\n"
                   "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n"
                   "# Number of points: 0, mean track length: 0\n");
+}
+
+std::vector<float> FloatsFromHexBlob(const std::string& hex, const std::string& path, int line) {
+  if (hex.size() % 8 != 0) throw InputError(path, line, 0, "blob is not a whole number of float32 values");
+  auto nibble = [&](char c) -> uint32_t {
+    if (c >= '0' && c <= '9') return static_cast<uint32_t>(c - '0');
+    if (c >= 'A' && c <= 'F') return static_cast<uint32_t>(c - 'A' + 10);
+    if (c >= 'a' && c <= 'f') return static_cast<uint32_t>(c - 'a' + 10);
+    throw InputError(path, line, 0, "not a hex digit in the blob");
+  };
+  std::vector<float> out(hex.size() / 8);
+  for (size_t i = 0; i < out.size(); ++i) {
+    uint32_t bits = 0;
+    for (int b = 0; b < 4; ++b)  // bytes in memory order, least significant first
+      bits |= (nibble(hex[i * 8 + 2 * b]) << 4 | nibble(hex[i * 8 + 2 * b + 1])) << (8 * b);
+    std::memcpy(&out[i], &bits, sizeof bits);
+  }
+  return out;
 }
 
 std::vector<ColmapImage> ReadColmapImages(const std::string& path) {

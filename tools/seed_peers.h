@@ -91,6 +91,11 @@ Pose PoseFromColmapImage(const ColmapImage& image, const Vec3& origin);
 void WriteColmapCameras(const std::string& path, const std::vector<ColmapCamera>& cameras);
 void WriteColmapImages(const std::string& path, const std::vector<ColmapImage>& images);
 void WriteEmptyColmapPoints(const std::string& path);
+// The float32 values of a little-endian blob as sqlite3's hex() prints it
+// (COLMAP's keypoints table). Throws InputError(path, line) on a length that
+// is not a multiple of 8 hex digits or a non-hex character.
+std::vector<float> FloatsFromHexBlob(const std::string& hex, const std::string& path, int line);
+
 // Reads images.txt (model_converter --output_type TXT). Throws InputError
 // naming the file and line on a malformed row.
 std::vector<ColmapImage> ReadColmapImages(const std::string& path);

@@ -20,6 +20,7 @@
 #                  register the frames again (to try registration settings)
 #   --dense-model  the fairer variant: no triangulation; every cutout keypoint
 #                  gets its coordinate-map 3D point, as in mavloc's tile
+#                  (the cutouts are still matched: COLMAP needs them connected)
 #   programs from ${MAVLOC_BUILD_DIR:-build}/bin (mavloc-colmap-export).
 #
 # Time per frame (poses.csv `ms`) = wall time of the registration stage
@@ -31,7 +32,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 BIN="${MAVLOC_BUILD_DIR:-$ROOT/build}/bin"
 DATASET="" WORK="" FLIGHT="" OUT="" TILE="" CW="" THREADS=2 PAIRS=16 RADIUS=30 MIN_INLIERS=30 REUSE=0
-usage() { sed -n '8,27p' "$0" >&2; }
+usage() { sed -n '8,24p' "$0" >&2; }
 DENSE=0
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -99,13 +100,15 @@ run feature_extractor --database_path "$CW/database.db" --image_path "$CW/images
   --image_list_path "$CW/db_list.txt" --ImageReader.camera_model PINHOLE --ImageReader.single_camera 1 \
   --ImageReader.camera_params "$(cat "$CW/db_camera.txt")" "${SIFT_X[@]}"
 sqlite3 "$CW/database.db" "SELECT image_id, name, camera_id FROM images" >"$CW/db_ids.txt"
+# Also with --dense-model: COLMAP's registrator only loads images that have
+# verified matches, and aborts on a model image it did not load.
+run matches_importer --database_path "$CW/database.db" --match_list_path "$CW/db_pairs.txt" \
+  --match_type pairs "${SIFT_M[@]}"
 if [ "$DENSE" = 1 ]; then
   sqlite3 "$CW/database.db" "SELECT image_id, rows, cols, hex(data) FROM keypoints" >"$CW/db_keypoints.txt"
   "$BIN/mavloc-colmap-export" dense --db "$TILE" --work "$WORK" --ids "$CW/db_ids.txt" \
     --keypoints "$CW/db_keypoints.txt" --out "$CW/sparse/triangulated"
 else
-  run matches_importer --database_path "$CW/database.db" --match_list_path "$CW/db_pairs.txt" \
-    --match_type pairs "${SIFT_M[@]}"
   "$BIN/mavloc-colmap-export" model --db "$TILE" --ids "$CW/db_ids.txt" --out "$CW/sparse/known"
   mkdir -p "$CW/sparse/triangulated"
   run point_triangulator --database_path "$CW/database.db" --image_path "$CW/images" \

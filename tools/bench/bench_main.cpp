@@ -27,7 +27,7 @@ constexpr const char* kUsage =
     "          [--budget-ms MS] [--repeats N] [--load-repeats N]\n"
     "  builder --work WORKDIR [--db TILE]\n"
     "  compare --dataset DATASET --flight ID --method NAME=POSES.csv[@MS_PER_FRAME] ...\n"
-    "          [--reference NAME] [--threads-note TEXT]\n"
+    "          [--reference NAME] [--note NAME=TEXT] [--cpu NAME=MS_PER_FRAME] [--common-frames]\n"
     "Every subcommand prints a markdown table and writes it to DIR/<subcommand>.md with --out DIR.\n"
     "Pin to the 2 cores: taskset -c 0,1 mavloc-bench ...\n";
 

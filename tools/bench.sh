@@ -89,7 +89,8 @@ mkdir -p "$TABLES"
 if [ "$SOLVERS" = 1 ]; then
   echo "bench: solvers ($TRIALS trials per row)"
   "${PIN[@]}" "$BIN/mavloc-bench" solvers --trials "$TRIALS" --out "$OUT/tables_solvers" >/dev/null
-  echo "trials=$TRIALS" >"$OUT/tables_solvers/run.txt"
+  { echo "trials=$TRIALS"; echo "date_utc=$(date -u +%Y-%m-%dT%H:%M:%SZ)"; echo "load_at_start=$LOAD_START"; } \
+    >"$OUT/tables_solvers/run.txt"
 fi
 echo "bench: runtime on $PRESET/$FLIGHT"
 "${PIN[@]}" "$BIN/mavloc-bench" runtime --db "$TILE" --flight "$DATA/flights/$FLIGHT" --dataset "$DATA" --out "$TABLES" >/dev/null
@@ -209,7 +210,7 @@ HEAD
     done
   done
   if [ -f "$OUT/tables_solvers/solvers.md" ]; then
-    echo "## Robust PnP solvers"
+    echo "## Robust PnP solvers ($(sed -n 's/^date_utc=//p' "$OUT/tables_solvers/run.txt"), load average at start $(sed -n 's/^load_at_start=//p' "$OUT/tables_solvers/run.txt"))"
     echo
     echo "Rerun: \`$RUN_PIN build-bench/bin/mavloc-bench solvers --trials $(sed -n 's/^trials=//p' "$OUT/tables_solvers/run.txt") --out out/bench/tables_solvers\`"
     echo

@@ -22,6 +22,11 @@ std::string AirViewOptions::Check() const {
   if (!(min_panorama_incidence_cos >= 0 && min_panorama_incidence_cos < 1))
     return "min_panorama_incidence_cos must be in [0, 1)";
   if (feature_margin_px < 0 || feature_margin_px > 64) return "feature_margin_px must be 0..64";
+  if (consistency_neighbours < 0 || consistency_neighbours > 8) return "consistency_neighbours must be 0..8";
+  if (!(max_neighbour_distance_m > 0)) return "max_neighbour_distance_m must be > 0";
+  if (consistency_window_px < 3 || consistency_window_px > 31 || consistency_window_px % 2 == 0)
+    return "consistency_window_px must be odd, 3..31";
+  if (!(min_consistency_ncc > -1 && min_consistency_ncc < 1)) return "min_consistency_ncc must be in (-1, 1)";
   return "";
 }
 
@@ -35,7 +40,7 @@ std::string AirViewOptions::Text() const {
   s << " pitch=" << pitch_deg << " hfov=" << hfov_deg << " size=" << width << "x" << height
     << " standoff=" << standoff_m << " shift=" << max_shift_m << " clearance=" << min_clearance_m
     << " search=" << facade_search_m << " incidence=" << min_panorama_incidence_cos
-    << " margin=" << feature_margin_px;
+    << " margin=" << feature_margin_px << " consistency=" << consistency_neighbours << "," << max_neighbour_distance_m << "," << consistency_window_px << "," << min_consistency_ncc;
   return s.str();
 }
 
@@ -103,34 +108,36 @@ std::vector<AirView> PlanAirViews(const std::string& pano_id, const Pose& world_
   return views;
 }
 
-double RenderAirView(const cv::Mat& panorama, const Pose& world_from_pano, const RayCaster& caster, const Mesh* mesh,
-                     const AirView& view, const Vec3& origin, const AirViewOptions& options, cv::Mat* image,
-                     CoordinateMap* map) {
-  *map = ComputeCoordinateMap(caster, view.world_from_cam, view.camera, origin, {}, mesh);
-  map->cutout_id = view.id;
+namespace {
+
+// The view's pixels as one panorama shows them, and where that panorama sees
+// the model point of the pixel well (visible, not grazing).
+void SampleFromPanorama(const PanoramaImage& pano, const RayCaster& caster, const AirView& view,
+                        const CoordinateMap& map, const AirViewOptions& options, cv::Mat* image, cv::Mat* seen) {
   // A panorama much denser than the view is area-reduced first (no aliasing).
-  cv::Mat source = panorama;
-  const double pano_px_per_rad = panorama.cols / (2.0 * kPi);
+  cv::Mat source = *pano.image;
+  const double pano_px_per_rad = source.cols / (2.0 * kPi);
   if (pano_px_per_rad > 1.5 * view.camera.fx) {
     const int w = 2 * static_cast<int>(std::lround(1.25 * view.camera.fx * kPi));
-    cv::resize(panorama, source, cv::Size(w, w / 2), 0, 0, cv::INTER_AREA);
+    cv::resize(*pano.image, source, cv::Size(w, w / 2), 0, 0, cv::INTER_AREA);
   }
   const Equirectangular eq{source.cols, source.rows};
-  const Mat3 pano_from_world = world_from_pano.world_from_cam.transpose();
-  const Vec3 centre = world_from_pano.position;
+  const Mat3 pano_from_world = pano.world_from_pano.world_from_cam.transpose();
+  const Vec3 centre = pano.world_from_pano.position;
   const Mat3& r = view.world_from_cam.world_from_cam;
   const int w = view.camera.width, h = view.camera.height;
   cv::Mat map_u(h, w, CV_32F), map_v(h, w, CV_32F);
-  cv::Mat seen(h, w, CV_8U, cv::Scalar(0));  // model point that the panorama sees well
+  seen->create(h, w, CV_8U);
+  seen->setTo(0);
   for (int y = 0; y < h; ++y) {
-    const cv::Vec3f* e = map->enu.ptr<cv::Vec3f>(y);
+    const cv::Vec3f* e = map.enu.ptr<cv::Vec3f>(y);
     float* mu = map_u.ptr<float>(y);
     float* mv = map_v.ptr<float>(y);
-    uint8_t* s = seen.ptr<uint8_t>(y);
+    uint8_t* s = seen->ptr<uint8_t>(y);
     for (int x = 0; x < w; ++x) {
       Vec3 dir_world;
       if (e[x][0] == e[x][0]) {
-        const Vec3 point = origin + Vec3(e[x][0], e[x][1], e[x][2]);
+        const Vec3 point = map.origin + Vec3(e[x][0], e[x][1], e[x][2]);
         const Vec3 d = point - centre;
         const double dist = d.norm();
         dir_world = d / dist;
@@ -155,7 +162,75 @@ double RenderAirView(const cv::Mat& panorama, const Pose& world_from_pano, const
   map_u += static_cast<float>(kPad);
   map_v += static_cast<float>(kPad);
   cv::remap(padded, *image, map_u, map_v, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+}
 
+// Grey, float, blurred: the comparison must forgive the 1-2 px by which two
+// panoramas place the same texture (sampling, facade relief the model lacks)
+// and catch the metres by which they place an object the model lacks.
+cv::Mat GrayFloatBlurred(const cv::Mat& image) {
+  cv::Mat gray, f, blurred;
+  if (image.channels() == 3) cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
+  else if (image.channels() == 4) cv::cvtColor(image, gray, cv::COLOR_BGRA2GRAY);
+  else gray = image;
+  gray.convertTo(f, CV_32F);
+  cv::GaussianBlur(f, blurred, cv::Size(0, 0), 2.0);
+  return blurred;
+}
+
+// Normalised cross-correlation of window x window patches around every pixel.
+// Flat patches (both with a standard deviation under 2 grey levels) count as
+// agreeing when their means agree within 12 levels: plain plaster carries no
+// features anyway, and must not end the trusted region around its windows.
+cv::Mat PatchAgreement(const cv::Mat& a, const cv::Mat& b, int window, double min_ncc) {
+  const cv::Size k(window, window);
+  cv::Mat ma, mb, maa, mbb, mab;
+  cv::boxFilter(a, ma, CV_32F, k);
+  cv::boxFilter(b, mb, CV_32F, k);
+  cv::boxFilter(a.mul(a), maa, CV_32F, k);
+  cv::boxFilter(b.mul(b), mbb, CV_32F, k);
+  cv::boxFilter(a.mul(b), mab, CV_32F, k);
+  cv::Mat agree(a.size(), CV_8U, cv::Scalar(0));
+  for (int y = 0; y < a.rows; ++y) {
+    const float *pa = ma.ptr<float>(y), *pb = mb.ptr<float>(y), *paa = maa.ptr<float>(y), *pbb = mbb.ptr<float>(y),
+                *pab = mab.ptr<float>(y);
+    uint8_t* o = agree.ptr<uint8_t>(y);
+    for (int x = 0; x < a.cols; ++x) {
+      const double va = std::max(0.0, double(paa[x]) - double(pa[x]) * pa[x]);
+      const double vb = std::max(0.0, double(pbb[x]) - double(pb[x]) * pb[x]);
+      const double cov = double(pab[x]) - double(pa[x]) * pb[x];
+      if (va < 4 && vb < 4) {
+        o[x] = std::abs(pa[x] - pb[x]) < 12 ? 255 : 0;
+      } else {
+        o[x] = cov / std::sqrt(va * vb + 1e-6) >= min_ncc ? 255 : 0;
+      }
+    }
+  }
+  return agree;
+}
+
+}  // namespace
+
+double RenderAirView(const PanoramaImage& panorama, const std::vector<PanoramaImage>& neighbours,
+                     const RayCaster& caster, const Mesh* mesh, const AirView& view, const Vec3& origin,
+                     const AirViewOptions& options, cv::Mat* image, CoordinateMap* map) {
+  *map = ComputeCoordinateMap(caster, view.world_from_cam, view.camera, origin, {}, mesh);
+  map->cutout_id = view.id;
+  cv::Mat seen;
+  SampleFromPanorama(panorama, caster, view, *map, options, image, &seen);
+  const int w = view.camera.width, h = view.camera.height;
+  cv::Mat confirmed(h, w, CV_8U, cv::Scalar(0));
+  if (!neighbours.empty()) {
+    // Confirmed: seen by this panorama and by a neighbour that shows the
+    // same texture there.
+    const cv::Mat own = GrayFloatBlurred(*image);
+    for (const PanoramaImage& other : neighbours) {
+      cv::Mat other_image, other_seen;
+      SampleFromPanorama(other, caster, view, *map, options, &other_image, &other_seen);
+      const cv::Mat agree = PatchAgreement(own, GrayFloatBlurred(other_image), options.consistency_window_px,
+                                           options.min_consistency_ncc);
+      confirmed |= (other_seen & agree);
+    }
+  }
   // Features only where the view shows the right texture, away from the rest.
   cv::Mat good = seen;
   if (options.feature_margin_px > 0) {
@@ -163,6 +238,14 @@ double RenderAirView(const cv::Mat& panorama, const Pose& world_from_pano, const
     const int k = 2 * options.feature_margin_px + 1;
     cv::erode(seen, good, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(k, k)), cv::Point(-1, -1), 1,
               cv::BORDER_CONSTANT, cv::Scalar(0));
+  }
+  if (!neighbours.empty()) {
+    // Unrelated textures still pass the correlation test now and then, in
+    // isolated pixels: an opening (erode, then dilate) removes those and
+    // keeps the confirmed regions whole.
+    cv::Mat opened;
+    cv::morphologyEx(confirmed, opened, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(7, 7)));
+    good &= opened;
   }
   const float nan = std::numeric_limits<float>::quiet_NaN();
   size_t kept = 0;

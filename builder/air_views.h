@@ -56,6 +56,14 @@ struct AirViewOptions {
   // panorama pixel over many view pixels: such pixels get no features.
   double min_panorama_incidence_cos = 0.25;
   int feature_margin_px = 6;      // features keep this far from unseen pixels
+  // Multi-view consistency (with neighbouring panoramas, RenderAirView):
+  // a pixel keeps its 3D point only where a neighbour shows the same
+  // texture there (normalised cross-correlation of consistency_window_px
+  // patches of the two renderings at least min_consistency_ncc).
+  int consistency_neighbours = 2;      // nearest other panoramas consulted (0: no check)
+  double max_neighbour_distance_m = 30;
+  int consistency_window_px = 15;
+  double min_consistency_ncc = 0.5;
   std::string Check() const;      // empty if valid, else the reason
   std::string Text() const;       // for stage stamps
 };
@@ -76,16 +84,33 @@ struct AirView {
 std::vector<AirView> PlanAirViews(const std::string& pano_id, const Pose& world_from_pano, const RayCaster& caster,
                                   const AirViewOptions& options);
 
-// Renders one air view from the panorama (8-bit, any channel count, width =
-// 2 * height). *image: the view (pixels the panorama does not see show what
-// the panorama sees in that direction, so the picture stays natural);
-// *map: the view's coordinate map (cast with `mesh` for reproducible
-// points), NaN where the model is hit but the panorama does not see the
-// point, sees it at a grazing angle, or within feature_margin_px of such a
-// pixel, so that features are only kept where the view shows the right
-// texture. Returns the share of pixels that keep a 3D point.
-double RenderAirView(const cv::Mat& panorama, const Pose& world_from_pano, const RayCaster& caster, const Mesh* mesh,
-                     const AirView& view, const Vec3& origin, const AirViewOptions& options, cv::Mat* image,
-                     CoordinateMap* map);
+// A panorama as the air views read it: 8-bit, any channel count, width =
+// 2 * height, and its (refined) pose.
+struct PanoramaImage {
+  const cv::Mat* image = nullptr;
+  Pose world_from_pano;
+};
+
+// Renders one air view from the panorama. *image: the view (pixels the
+// panorama does not see show what the panorama sees in that direction, so
+// the picture stays natural); *map: the view's coordinate map (cast with
+// `mesh` for reproducible points), NaN where the model is hit but the
+// panorama does not see the point, sees it at a grazing angle, or within
+// feature_margin_px of such a pixel, so that features are only kept where
+// the view shows the right texture.
+//
+// neighbours (optional: other panoramas near this one): then a pixel also
+// needs a neighbour that sees its point and shows the same texture there.
+// Why: where the city has what the model lacks (a balcony, an awning, a
+// parked van), the panorama paints that object onto the wall behind it, at
+// the place where its ray meets the wall; the point is then wrong by metres,
+// and wrong in a way that fits the panorama's own viewpoint, so a drone fix
+// from such matches is pulled towards the car camera (measured: fixes 5-8 m
+// too low on the small world). A second viewpoint paints the object
+// elsewhere on the wall, so its texture disagrees there; texture on the
+// model's surfaces agrees. Returns the share of pixels that keep a 3D point.
+double RenderAirView(const PanoramaImage& panorama, const std::vector<PanoramaImage>& neighbours,
+                     const RayCaster& caster, const Mesh* mesh, const AirView& view, const Vec3& origin,
+                     const AirViewOptions& options, cv::Mat* image, CoordinateMap* map);
 
 }  // namespace mavloc

@@ -43,7 +43,7 @@ constexpr const char* kPoseVersion = "pose 3";
 constexpr const char* kCutoutVersion = "cutouts 1";
 constexpr const char* kCoordVersion = "coordmaps 2";
 constexpr const char* kFeatureVersion = "features 2";
-constexpr const char* kAirViewVersion = "airviews 1";
+constexpr const char* kAirViewVersion = "airviews 2";  // 2: confirmed by neighbouring panoramas
 constexpr const char* kIndexVersion = "index 1";
 constexpr const char* kTileVersion = "tile 2";  // 2: Cutout.kind
 constexpr const char* kBuilderVersion = "mavloc-build 0.1";
@@ -703,6 +703,20 @@ BuildReport RunBuild(const BuildOptions& options) {
     model.Ensure();
     return PlanAirViews(p.geotag.pano_id, p.final_pose, *model.caster, options.air_views);
   };
+  // The panoramas whose views confirm a panorama's air views (nearest first).
+  auto neighbours_of = [&](size_t i) {
+    std::vector<std::pair<double, size_t>> near;
+    for (size_t j = 0; j < panos.size(); ++j) {
+      if (j == i || !panos[j].ok) continue;
+      const double d = (panos[j].final_pose.position - panos[i].final_pose.position).norm();
+      if (d <= options.air_views.max_neighbour_distance_m) near.push_back({d, j});
+    }
+    std::sort(near.begin(), near.end());
+    std::vector<size_t> out;
+    for (size_t k = 0; k < near.size() && static_cast<int>(k) < options.air_views.consistency_neighbours; ++k)
+      out.push_back(near[k].second);
+    return out;
+  };
   t0 = stage_begin("airviews");
   finished = 0;
   if (options.air_views.enabled) {
@@ -710,15 +724,16 @@ BuildReport RunBuild(const BuildOptions& options) {
       Pano& p = panos[static_cast<size_t>(i)];
       if (!p.ok) return;
       try {
-        p.air_hash = Hasher()
-                         .Add("v", kAirViewVersion)
-                         .Add("image", p.stitch_hash)
-                         .Add("pose", p.pose_hash)
-                         .Add("model", model_hash)
-                         .Add("origin", FormatDouble(origin.x()) + " " + FormatDouble(origin.y()) + " " +
-                                            FormatDouble(origin.z()))
-                         .Add("options", air_text)
-                         .Hex();
+        const std::vector<size_t> neighbours = neighbours_of(static_cast<size_t>(i));
+        Hasher hasher;
+        hasher.Add("v", kAirViewVersion)
+            .Add("image", p.stitch_hash)
+            .Add("pose", p.pose_hash)
+            .Add("model", model_hash)
+            .Add("origin", FormatDouble(origin.x()) + " " + FormatDouble(origin.y()) + " " + FormatDouble(origin.z()))
+            .Add("options", air_text);
+        for (size_t j : neighbours) hasher.Add("neighbour_image", panos[j].stitch_hash).Add("neighbour_pose", panos[j].pose_hash);
+        p.air_hash = hasher.Hex();
         const std::string file = (fs::path(work) / "airviews" / (p.geotag.pano_id + ".bin")).string();
         const std::string stamp = (fs::path(work) / "airviews" / (p.geotag.pano_id + ".stamp")).string();
         if (StampMatches(stamp, p.air_hash, {file})) {
@@ -730,6 +745,15 @@ BuildReport RunBuild(const BuildOptions& options) {
         const std::vector<AirView> views = air_views_of(p);
         const cv::Mat pano = cv::imread(p.stitched_path, cv::IMREAD_COLOR);
         if (pano.empty()) throw InputError(p.stitched_path, "cannot read the stitched panorama");
+        std::vector<cv::Mat> neighbour_images;
+        std::vector<PanoramaImage> neighbour_panoramas;
+        for (size_t j : neighbours) {
+          neighbour_images.push_back(cv::imread(panos[j].stitched_path, cv::IMREAD_COLOR));
+          if (neighbour_images.back().empty())
+            throw InputError(panos[j].stitched_path, "cannot read the stitched panorama");
+        }
+        for (size_t k = 0; k < neighbours.size(); ++k)
+          neighbour_panoramas.push_back({&neighbour_images[k], panos[neighbours[k]].final_pose});
         const std::vector<SimulatedView> plain = PlanAffineViews(views.empty() ? 1 : views[0].camera.width,
                                                                  views.empty() ? 1 : views[0].camera.height,
                                                                  air_feature_options.views);
@@ -741,8 +765,9 @@ BuildReport RunBuild(const BuildOptions& options) {
         for (const AirView& v : views) {
           cv::Mat image, gray;
           CoordinateMap map;
-          seen += RenderAirView(pano, p.final_pose, *model.caster, &model.cadastral, v, origin, options.air_views,
-                                &image, &map) / static_cast<double>(views.size());
+          seen += RenderAirView({&pano, p.final_pose}, neighbour_panoramas, *model.caster, &model.cadastral, v, origin,
+                                options.air_views, &image, &map) /
+                  static_cast<double>(views.size());
           // For inspection only (JPEG: 16 views per panorama add up).
           const std::string jpg = (image_dir / (v.id + ".jpg")).string();
           if (!cv::imwrite(jpg + ".tmp.jpg", image, {cv::IMWRITE_JPEG_QUALITY, 90}))

@@ -238,6 +238,10 @@ Localizer::Localizer(const TileReader& tile, const CameraInfo& camera, const Run
   scores_.assign(max_matches, 0.f);
   corr_cutout_.assign(max_matches, 0);
   inlier_mask_.assign(max_matches, 0);
+  x_rest_.assign(max_matches, Vec2::Zero());
+  X_rest_.assign(max_matches, Vec3::Zero());
+  scores_rest_.assign(max_matches, 0.f);
+  inlier_mask_rest_.assign(max_matches, 0);
   inliers_per_candidate_.assign(max_cand, 0);
 
   // The global index is usable if its words are of the query's descriptor kind.
@@ -573,6 +577,35 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
     }
   }
   cov *= profile_.covariance_scale;
+
+  // ---- ambiguity (repetitive facades) ----
+  // A window grid supports the true pose and poses shifted by whole window
+  // or floor periods, each with its own consistent subset of the matches.
+  // RANSAC once more on the first pose's outliers: a second pose with a
+  // comparable support, elsewhere, means the frame cannot tell them apart.
+  // (After the covariance: the estimator's Monte Carlo uses the first problem.)
+  if (profile_.ambiguity_inlier_ratio > 0 && !deadline.Passed()) {
+    int rest = 0;
+    for (int i = 0; i < n; ++i) {
+      if (inlier_mask_[static_cast<size_t>(i)]) continue;
+      x_rest_[static_cast<size_t>(rest)] = x_norm_[static_cast<size_t>(i)];
+      X_rest_[static_cast<size_t>(rest)] = X_rel_[static_cast<size_t>(i)];
+      scores_rest_[static_cast<size_t>(rest)] = scores_[static_cast<size_t>(i)];
+      ++rest;
+    }
+    const int needed = std::max(profile_.min_inliers,
+                                static_cast<int>(std::ceil(profile_.ambiguity_inlier_ratio * pr.num_inliers)));
+    if (rest >= needed) {
+      const AbsolutePoseResult second = estimator_.Estimate(x_rest_.data(), X_rest_.data(), rest, scores_rest_.data(),
+                                                            pose_options_, deadline.at, rng, inlier_mask_rest_.data());
+      if (second.success) {
+        info_.second_inliers = second.num_inliers;
+        info_.second_separation_m = (second.world_from_cam.position + origin - pose.position).norm();
+        info_.ambiguous = second.num_inliers >= needed &&
+                          info_.second_separation_m > profile_.ambiguity_min_separation_m;
+      }
+    }
+  }
   clock.Lap(times, Stage::kCovariance);
 
   // ---- plausibility ----
@@ -612,10 +645,17 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
       if (counted > 0 && 2 * behind > counted) status = PoseStatus::kImplausible;
     }
   }
+  if (status == PoseStatus::kOk && frame.agl_m) {
+    const double ground_u = tile_.panorama(cutout.panorama).world_from_pano.position.z() -
+                            profile_.pano_height_above_ground_m;
+    if (std::abs(pose.position.z() - ground_u - *frame.agl_m) > profile_.max_sonar_height_diff_m)
+      status = PoseStatus::kImplausible;
+  }
   if (status == PoseStatus::kOk && frame.mag_yaw_deg && profile_.max_mag_yaw_diff_deg < 180) {
     const double yaw = BodyYawDeg(pose.world_from_cam, camera_.body_from_cam);
     if (std::abs(WrapDeg180(yaw - *frame.mag_yaw_deg)) > profile_.max_mag_yaw_diff_deg) status = PoseStatus::kImplausible;
   }
+  if (status == PoseStatus::kOk && info_.ambiguous) status = PoseStatus::kUncertain;
   if (status == PoseStatus::kOk) {
     if (!have_cov) {
       status = PoseStatus::kUncertain;

@@ -110,6 +110,9 @@ struct SolveInfo {
   bool analytic_valid = false;
   bool reported_monte_carlo = false;  // which covariance poses.csv got
   double distance_to_cutout_m = 0;
+  int second_inliers = 0;           // the ambiguity test's second pose (0: none)
+  double second_separation_m = 0;   // its distance from the first
+  bool ambiguous = false;
 };
 
 class Localizer {
@@ -181,6 +184,10 @@ class Localizer {
   std::vector<float> scores_;                         // max_matches
   std::vector<int32_t> corr_cutout_;                  // max_matches: candidate slot of each
   std::vector<uint8_t> inlier_mask_;                  // max_matches
+  std::vector<Vec2> x_rest_;                          // max_matches: the first pose's outliers (ambiguity test)
+  std::vector<Vec3> X_rest_;                          // max_matches
+  std::vector<float> scores_rest_;                    // max_matches
+  std::vector<uint8_t> inlier_mask_rest_;             // max_matches
   std::vector<int> inliers_per_candidate_;            // max_candidates
   // Global index scratch.
   std::vector<float> word_weight_;                    // num_words

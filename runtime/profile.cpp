@@ -58,6 +58,9 @@ void VisitFields(P& p, F&& f) {
   f("min_height_above_ground_m", p.min_height_above_ground_m);
   f("max_height_above_ground_m", p.max_height_above_ground_m);
   f("max_mag_yaw_diff_deg", p.max_mag_yaw_diff_deg);
+  f("max_sonar_height_diff_m", p.max_sonar_height_diff_m);
+  f("ambiguity_inlier_ratio", p.ambiguity_inlier_ratio);
+  f("ambiguity_min_separation_m", p.ambiguity_min_separation_m);
   f("tracking", p.tracking);
   f("vo_max_ransac_iterations", p.vo_max_ransac_iterations);
   f("vo_max_error_px", p.vo_max_error_px);
@@ -192,6 +195,11 @@ std::string RuntimeProfile::Check() const {
     return Reason("max_height_above_ground_m", "must be > min_height_above_ground_m");
   if (!(max_mag_yaw_diff_deg > 0 && max_mag_yaw_diff_deg <= 180))
     return Reason("max_mag_yaw_diff_deg", "must be in (0, 180]");
+  if (!(max_sonar_height_diff_m > 0) || std::isnan(max_sonar_height_diff_m))
+    return Reason("max_sonar_height_diff_m", "must be > 0 (a large value turns it off)");
+  if (!(ambiguity_inlier_ratio >= 0 && ambiguity_inlier_ratio <= 1))
+    return Reason("ambiguity_inlier_ratio", "must be in [0, 1]");
+  if (!finite_ge(ambiguity_min_separation_m, 0)) return Reason("ambiguity_min_separation_m", "must be >= 0");
   if (vo_max_ransac_iterations < 1) return Reason("vo_max_ransac_iterations", "must be >= 1");
   if (!(vo_max_error_px > 0) || !std::isfinite(vo_max_error_px)) return Reason("vo_max_error_px", "must be > 0");
   if (vo_min_inliers < 8) return Reason("vo_min_inliers", "must be >= 8");

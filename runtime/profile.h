@@ -80,6 +80,13 @@ struct RuntimeProfile {
   double max_height_above_ground_m = 120.0;
   double max_mag_yaw_diff_deg = 45.0;      // a fix whose body yaw differs more from the frame's
                                            // magnetometer heading is implausible; 180: off
+  double max_sonar_height_diff_m = 2.0;    // a fix whose height above ground differs more from the
+                                           // frame's sonar agl_m is implausible (a floor too high or low)
+  // Repetitive facades: a second pose found in the first one's outliers with
+  // at least this share of its inliers, and farther than the separation,
+  // makes the fix ambiguous (status uncertain). 0: off.
+  double ambiguity_inlier_ratio = 0.5;
+  double ambiguity_min_separation_m = 1.0;
 
   // ---- tracking (runtime/tracker.h, runtime/odometry.h) -------------------------
   bool tracking = true;                  // VO + filter: a pose for every frame after initialisation

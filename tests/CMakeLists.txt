@@ -22,3 +22,12 @@ endif()
 if(TARGET eval_plots_test AND TARGET mavloc-eval)
   add_dependencies(eval_plots_test mavloc-eval)
 endif()
+# The end-to-end test runs mavloc-localize as a program (and keys its cached
+# world on mavloc-synth and mavloc-build).
+if(TARGET end_to_end_test)
+  foreach(program mavloc-localize mavloc-synth mavloc-build)
+    if(TARGET ${program})
+      add_dependencies(end_to_end_test ${program})
+    endif()
+  endforeach()
+endif()

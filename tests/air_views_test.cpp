@@ -127,7 +127,7 @@ TEST(AirViews, EveryKeptPixelShowsThePanoramaColourOfItsOwn3DPoint) {
     SCOPED_TRACE(view.id);
     cv::Mat image;
     CoordinateMap map;
-    const double kept = RenderAirView(pano, pano_pose, caster, &mesh, view, origin, o, &image, &map);
+    const double kept = RenderAirView({&pano, pano_pose}, {}, caster, &mesh, view, origin, o, &image, &map);
     ASSERT_EQ(image.size(), cv::Size(o.width, o.height));
     EXPECT_GT(kept, 0.05);
     int bad = 0, n = 0;
@@ -171,7 +171,7 @@ TEST(AirViews, PointsThePanoramaCannotSeeKeepNo3DPoint) {
   o.feature_margin_px = 0;
   cv::Mat image;
   CoordinateMap map;
-  RenderAirView(pano, pano_pose, caster, &mesh, view, kBase, o, &image, &map);
+  RenderAirView({&pano, pano_pose}, {}, caster, &mesh, view, kBase, o, &image, &map);
   int hidden_kept = 0, hidden = 0, visible_kept = 0;
   for (int v = 0; v < 240; ++v)
     for (int u = 0; u < 320; ++u) {
@@ -191,6 +191,85 @@ TEST(AirViews, PointsThePanoramaCannotSeeKeepNo3DPoint) {
   ASSERT_GT(hidden, 500) << "the test scene must hide part of the facade";
   EXPECT_EQ(hidden_kept, 0);
   EXPECT_GT(visible_kept, 10000);
+}
+
+// A checker texture of 0.1 m cells with random grey levels per cell: what
+// a neighbour panorama must agree with (a smooth colour field would agree
+// with anything under normalised cross-correlation).
+cv::Vec3b CheckerOf(const Vec3& world) {
+  const Vec3 p = (world - kBase) * 10.0;
+  uint64_t h = static_cast<uint64_t>(std::floor(p.x()) * 73856093.0) ^ static_cast<uint64_t>(std::floor(p.y()) * 19349663.0) ^
+               static_cast<uint64_t>(std::floor(p.z()) * 83492791.0);
+  const uchar g = static_cast<uchar>(40 + RandomU64(h) % 180);
+  return cv::Vec3b(g, g, g);
+}
+
+cv::Mat RenderCheckerPanorama(const RayCaster& world, const Pose& world_from_pano, int width) {
+  const Equirectangular eq{width, width / 2};
+  cv::Mat pano(eq.height, eq.width, CV_8UC3, cv::Scalar(0, 0, 0));
+  for (int v = 0; v < eq.height; ++v)
+    for (int u = 0; u < eq.width; ++u) {
+      const Vec3 dir = (world_from_pano.world_from_cam * eq.BodyRay(Vec2(u, v))).normalized();
+      const RayHit h = world.Cast(world_from_pano.position, dir, 0.0, 500.0);
+      if (h.hit) pano.at<cv::Vec3b>(v, u) = CheckerOf(h.Point(world_from_pano.position, dir));
+    }
+  return pano;
+}
+
+TEST(AirViews, ObjectsTheModelLacksArePaintedOntoTheWallAndNeighboursRejectThem) {
+  // The city has a balcony-like slab in front of the east facade that the
+  // model lacks. Panorama A paints it onto the wall behind it; panorama B,
+  // 12 m further north, paints it elsewhere. Without a neighbour the air
+  // view keeps 3D points on the painted part; with B it must drop them and
+  // keep most of the rest of the wall.
+  const Mesh model = StreetCanyon();
+  Mesh city = model;
+  auto quad = [&](Vec3 a, Vec3 b, Vec3 c, Vec3 d) { city.AddPolygon({kBase + a, kBase + b, kBase + c, kBase + d}, 0, 0); };
+  quad({4.5, -4, 5}, {4.5, 4, 5}, {4.5, 4, 7}, {4.5, -4, 7});  // its front, 1.5 m before the wall
+  quad({4.5, -4, 5}, {6, -4, 5}, {6, 4, 5}, {4.5, 4, 5});      // its underside
+  const RayCaster model_caster(model), city_caster(city);
+  Pose a = PanoramaFacingNorth(0), b = PanoramaFacingNorth(0);
+  b.position += Vec3(0, 12, 0);
+  const cv::Mat pano_a = RenderCheckerPanorama(city_caster, a, 2048);
+  const cv::Mat pano_b = RenderCheckerPanorama(city_caster, b, 2048);
+  AirViewOptions o;
+  o.width = 320;
+  o.height = 180;
+  o.yaws_deg = {90};
+  o.heights_m = {8};
+  o.pitch_deg = -20;
+  o.standoff_m = 9;
+  const AirView view = PlanAirViews("a", a, model_caster, o)[0];
+  // Ground truth per pixel: its wall point is "painted" if panorama A's ray
+  // to it meets the slab first.
+  auto count = [&](const CoordinateMap& map, int* painted_kept, int* painted, int* clean_kept, int* clean) {
+    *painted_kept = *painted = *clean_kept = *clean = 0;
+    const CoordinateMap all = ComputeCoordinateMap(model_caster, view.world_from_cam, view.camera, kBase, {}, &model);
+    for (int y = 0; y < o.height; ++y)
+      for (int x = 0; x < o.width; ++x) {
+        if (!all.Valid(x, y)) continue;
+        const Vec3 p = all.WorldPoint(x, y);
+        if ((p - kBase).x() < 5.99) continue;  // the east facade only
+        const Vec3 d = p - a.position;
+        const bool hidden = city_caster.Occluded(a.position, d.normalized(), 0.0, d.norm() - 0.05);
+        (hidden ? *painted : *clean) += 1;
+        if (map.Valid(x, y)) (hidden ? *painted_kept : *clean_kept) += 1;
+      }
+  };
+  cv::Mat image;
+  CoordinateMap alone, confirmed;
+  RenderAirView({&pano_a, a}, {}, model_caster, &model, view, kBase, o, &image, &alone);
+  RenderAirView({&pano_a, a}, {{&pano_b, b}}, model_caster, &model, view, kBase, o, &image, &confirmed);
+  int pk = 0, p = 0, ck = 0, c = 0;
+  count(alone, &pk, &p, &ck, &c);
+  ASSERT_GT(p, 1000) << "the slab must hide part of the facade from panorama A";
+  EXPECT_GT(pk, p / 2) << "without a neighbour the painted wall keeps its (wrong) points";
+  const int alone_painted_kept = pk, alone_clean_kept = ck;
+  count(confirmed, &pk, &p, &ck, &c);
+  std::cerr << "painted wall pixels keeping a point: " << alone_painted_kept << " -> " << pk << " of " << p
+            << "; clean: " << alone_clean_kept << " -> " << ck << " of " << c << "\n";
+  EXPECT_LT(pk, p / 20) << pk << " of " << p << " painted pixels kept a 3D point";
+  EXPECT_GT(ck, c / 3) << ck << " of " << c << " clean pixels kept";
 }
 
 TEST(AirViews, OptionsAreChecked) {

@@ -105,6 +105,11 @@ BuildOptions FastOptions(const std::string& dataset, const std::string& out) {
   o.features.views.max_keypoints_per_view = 300;
   o.air_views.yaws_deg = {90, 270};  // two air views per panorama keep the tests fast
   o.air_views.heights_m = {8.5};
+  // No refinement here: the geotag poses are metres off, so two panoramas
+  // rightly disagree about every wall texture and the multi-view check
+  // would drop nearly all air-view features (the end-to-end test builds
+  // with the defaults, check included).
+  o.air_views.consistency_neighbours = 0;
   o.max_features_per_air_view = 400;
   o.progress = false;
   o.threads = 2;

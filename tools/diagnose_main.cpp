@@ -143,7 +143,7 @@ int main(int argc, char** argv) {
         options.feature_margin_px = 0;
         cv::Mat rendered;
         CoordinateMap map;
-        RenderAirView(image, pano.world_from_pano, *caster, &mesh, view, origin, options, &rendered, &map);
+        RenderAirView({&image, pano.world_from_pano}, {}, *caster, &mesh, view, origin, options, &rendered, &map);
         char name[64];
         std::snprintf(name, sizeof name, "frame_%06lld_oracle.png", frame.frame_id);
         cv::imwrite((fs::path(oracle_dir) / name).string(), rendered);

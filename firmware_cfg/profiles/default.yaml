@@ -58,6 +58,9 @@ pano_height_above_ground_m: 2.5
 min_height_above_ground_m: -1.0
 max_height_above_ground_m: 120.0
 max_mag_yaw_diff_deg: 45.0          # 180: the magnetometer is not used
+max_sonar_height_diff_m: 2.0        # fix height above ground vs the sonar's agl_m
+ambiguity_inlier_ratio: 0.5         # a second pose with this share of inliers: ambiguous; 0: off
+ambiguity_min_separation_m: 1.0
 
 # ---- tracking (visual odometry + filter, docs/tracking.md) ----
 tracking: true

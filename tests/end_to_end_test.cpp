@@ -1,0 +1,115 @@
+// End to end on the tiny synthetic world (issue 5): synthesize (seed 1, the
+// README's sample seed), build the tile with the product's default options,
+// localize the flight with mavloc-localize exactly as a user runs it, and
+// score it against the ground truth with the evaluator of mavloc-eval.
+//
+// The accuracy bounds below are the level the system reaches today on this
+// world, asserted so that it cannot silently get worse; they are NOT the
+// issue's targets (recall@(5 m, 10 deg) >= 95%, gross errors <= 0.5%), which
+// are not met yet (docs/status.md says by how much and why).
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include "builder/pipeline.h"
+#include "common/dataset_io.h"
+#include "tests/test_util.h"
+#include "tools/evaluation.h"
+#include "tools/synth/generator.h"
+
+namespace fs = std::filesystem;
+
+namespace mavloc {
+namespace {
+
+class FileLock {
+ public:
+  explicit FileLock(const std::string& path) : fd_(::open(path.c_str(), O_RDWR | O_CREAT, 0644)) {
+    if (fd_ >= 0) ::flock(fd_, LOCK_EX);
+  }
+  ~FileLock() {
+    if (fd_ >= 0) {
+      ::flock(fd_, LOCK_UN);
+      ::close(fd_);
+    }
+  }
+
+ private:
+  int fd_;
+};
+
+// The tiny world and its tile, made once per build of the programs (the
+// marker names the mavloc-synth and mavloc-build binaries' size and time, so
+// a rebuilt generator or builder makes them anew).
+struct World {
+  std::string dataset, tile;
+};
+
+const World& TinyWorld() {
+  static World world;
+  if (!world.tile.empty()) return world;
+  const fs::path dir = fs::path(MAVLOC_BIN_DIR).parent_path() / "test_data" / "end_to_end";
+  fs::create_directories(dir);
+  FileLock lock((dir / "lock").string());
+  std::string key;
+  for (const char* program : {"mavloc-synth", "mavloc-build"}) {
+    const fs::path bin = fs::path(MAVLOC_BIN_DIR) / program;
+    std::error_code ec;
+    key += std::to_string(fs::file_size(bin, ec)) + "_" +
+           std::to_string(fs::last_write_time(bin, ec).time_since_epoch().count()) + "\n";
+  }
+  world.dataset = (dir / "tiny").string();
+  world.tile = (dir / "tiny.mavdb").string();
+  const fs::path marker = dir / "complete";
+  if (!fs::exists(marker) || testing::ReadText(marker.string()) != key) {
+    fs::remove(marker);
+    fs::remove_all(world.dataset);
+    synth::GenerateDataset(synth::PresetByName("tiny"), 1, world.dataset, false);
+    BuildOptions options;  // the product's defaults
+    options.dataset_dir = world.dataset;
+    options.out_path = world.tile;
+    options.work_dir = (dir / "tiny.work").string();
+    options.progress = false;
+    RunBuild(options);
+    testing::WriteText(marker.string(), key);
+  }
+  return world;
+}
+
+// Runs mavloc-localize on the flight; returns the scored metrics.
+FlightMetrics LocalizeAndScore(const World& world, const std::string& profile_text, const std::string& tag) {
+  testing::ScratchDir scratch("e2e_" + tag);
+  const std::string profile = scratch.File("profile.yaml");
+  testing::WriteText(profile, "%YAML:1.0\n---\n" + profile_text);
+  const std::string poses = scratch.File("poses.csv");
+  const std::string cmd = (fs::path(MAVLOC_BIN_DIR) / "mavloc-localize").string() + " --db " + world.tile +
+                          " --flight " + world.dataset + "/flights/flight_00 --out " + poses + " --profile " +
+                          profile + " --deterministic > " + scratch.File("log.txt") + " 2>&1";
+  EXPECT_EQ(std::system(cmd.c_str()), 0) << testing::ReadText(scratch.File("log.txt"));
+  const auto truth = ReadFrameTruth(world.dataset + "/groundtruth/flights/flight_00.csv");
+  const FlightMetrics m = EvaluateFlight(truth, ReadPoses(poses), poses);
+  std::cerr << FormatMetricsTable(m, tag);
+  return m;
+}
+
+TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
+  const World& world = TinyWorld();
+  const FlightMetrics m = LocalizeAndScore(world, "tracking: 0\n", "global_fixes_gps_prior");
+  EXPECT_EQ(m.missing_rows, 0);
+  EXPECT_EQ(m.rows, m.frames);
+  // Today's level (see the header), a guard against regressions: at least
+  // two of the 30 frames within (0.5 m, 5 deg) (recall[1]) and within
+  // (5 m, 10 deg) (recall[3]). Measured: 2 of 30 (6.7%), gross errors 60%.
+  EXPECT_GE(m.recall[1], 2.0 / 30 - 1e-9);
+  EXPECT_GE(m.recall[3], 2.0 / 30 - 1e-9);
+  EXPECT_GE(m.ok, 3);
+}
+
+}  // namespace
+}  // namespace mavloc

@@ -105,7 +105,8 @@ TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
   EXPECT_EQ(m.rows, m.frames);
   // Today's level (see the header), a guard against regressions: at least
   // two of the 30 frames within (0.5 m, 5 deg) (recall[1]) and within
-  // (5 m, 10 deg) (recall[3]). Measured: 2 of 30 (6.7%), gross errors 60%.
+  // (5 m, 10 deg) (recall[3]). Measured: 4 of 30 (13.3%) in both, 6 ok, gross
+  // errors 33% (before the multi-view check's final parameters: 2 of 30).
   EXPECT_GE(m.recall[1], 2.0 / 30 - 1e-9);
   EXPECT_GE(m.recall[3], 2.0 / 30 - 1e-9);
   EXPECT_GE(m.ok, 3);

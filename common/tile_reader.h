@@ -19,6 +19,7 @@
 #include <string>
 #include <string_view>
 
+#include "common/camera.h"
 #include "common/rotation.h"
 #include "common/tile_format.h"
 
@@ -52,6 +53,18 @@ struct TileCutoutView {
   Pose world_from_cam;  // absolute camera position
   uint32_t feature_begin = 0, feature_count = 0;
   bool air_view = false;  // builder/air_views.h: a virtual drone view, not a panorama cutout
+
+  // The cutout's undistorted pinhole.
+  PinholeCamera Camera() const {
+    PinholeCamera cam;
+    cam.width = static_cast<int>(width);
+    cam.height = static_cast<int>(height);
+    cam.fx = fx;
+    cam.fy = fy;
+    cam.cx = cx;
+    cam.cy = cy;
+    return cam;
+  }
 };
 
 struct TileStageTiming {

@@ -58,28 +58,12 @@ std::string SharedDataDir() {
   return dir.string();
 }
 
-class FileLock {
- public:
-  explicit FileLock(const std::string& path) : fd_(::open(path.c_str(), O_RDWR | O_CREAT, 0644)) {
-    if (fd_ >= 0) ::flock(fd_, LOCK_EX);
-  }
-  ~FileLock() {
-    if (fd_ >= 0) {
-      ::flock(fd_, LOCK_UN);
-      ::close(fd_);
-    }
-  }
-
- private:
-  int fd_;
-};
-
 // The tiny synthetic world (seed 1), without flights (the builder reads none).
 const std::string& TinyDataset() {
   static std::string path;
   if (path.empty()) {
     const std::string dir = SharedDataDir();
-    FileLock lock(dir + "/tiny.lock");
+    testing::FileLock lock(dir + "/tiny.lock");
     const std::string ds = dir + "/tiny";
     if (!fs::exists(dir + "/tiny.complete")) {
       fs::remove_all(ds);
@@ -129,7 +113,7 @@ const SharedBuild& TinyBuild() {
   if (!done) {
     const std::string dir = SharedDataDir();
     const std::string dataset = TinyDataset();
-    FileLock lock(dir + "/build.lock");
+    testing::FileLock lock(dir + "/build.lock");
     b.options = FastOptions(dataset, dir + "/tiny.mavdb");
     b.report = RunBuild(b.options);
     done = true;
@@ -454,13 +438,7 @@ TEST(CoordinateMap, BuiltMapsReprojectAndLieOnTheModel) {
     EXPECT_LT((map.world_from_cam.position - cut.world_from_cam.position).norm(), 1e-9);
     EXPECT_LT(RotationAngleDeg(map.world_from_cam.world_from_cam, cut.world_from_cam.world_from_cam), 1e-6);
     EXPECT_GT(map.ValidFraction(), 0.2) << cut.id;
-    PinholeCamera cam;
-    cam.width = static_cast<int>(cut.width);
-    cam.height = static_cast<int>(cut.height);
-    cam.fx = cut.fx;
-    cam.fy = cut.fy;
-    cam.cx = cut.cx;
-    cam.cy = cut.cy;
+    const PinholeCamera cam = cut.Camera();
     for (int k = 0; k < 40; ++k) {
       const int u = static_cast<int>(RandomIndex(rng, cut.width)), v = static_cast<int>(RandomIndex(rng, cut.height));
       if (!map.Valid(u, v)) continue;
@@ -516,13 +494,7 @@ TEST(DatabaseFeatures, StoredFeaturesLieOnValidPointsOfTheModel) {
       // Air views: every stored point projects to its keypoint in the air
       // view's own camera and lies on the model.
       EXPECT_LE(cut.feature_count, static_cast<uint32_t>(b.options.max_features_per_air_view));
-      PinholeCamera cam;
-      cam.width = static_cast<int>(cut.width);
-      cam.height = static_cast<int>(cut.height);
-      cam.fx = cut.fx;
-      cam.fy = cut.fy;
-      cam.cx = cut.cx;
-      cam.cy = cut.cy;
+      const PinholeCamera cam = cut.Camera();
       const auto kps = tile->cutout_keypoints(c);
       const auto pts = tile->cutout_points3d(c);
       for (size_t i = 0; i < kps.size(); i += 5) {

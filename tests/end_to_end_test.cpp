@@ -11,10 +11,6 @@
 #include <filesystem>
 #include <string>
 
-#include <fcntl.h>
-#include <sys/file.h>
-#include <unistd.h>
-
 #include <gtest/gtest.h>
 
 #include "builder/pipeline.h"
@@ -28,22 +24,6 @@ namespace fs = std::filesystem;
 namespace mavloc {
 namespace {
 
-class FileLock {
- public:
-  explicit FileLock(const std::string& path) : fd_(::open(path.c_str(), O_RDWR | O_CREAT, 0644)) {
-    if (fd_ >= 0) ::flock(fd_, LOCK_EX);
-  }
-  ~FileLock() {
-    if (fd_ >= 0) {
-      ::flock(fd_, LOCK_UN);
-      ::close(fd_);
-    }
-  }
-
- private:
-  int fd_;
-};
-
 // The tiny world and its tile, made once per build of the programs (the
 // marker names the mavloc-synth and mavloc-build binaries' size and time, so
 // a rebuilt generator or builder makes them anew).
@@ -56,7 +36,7 @@ const World& TinyWorld() {
   if (!world.tile.empty()) return world;
   const fs::path dir = fs::path(MAVLOC_BIN_DIR).parent_path() / "test_data" / "end_to_end";
   fs::create_directories(dir);
-  FileLock lock((dir / "lock").string());
+  testing::FileLock lock((dir / "lock").string());
   std::string key;
   for (const char* program : {"mavloc-synth", "mavloc-build"}) {
     const fs::path bin = fs::path(MAVLOC_BIN_DIR) / program;

@@ -11,6 +11,10 @@
 #include <sstream>
 #include <string>
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 namespace mavloc::testing {
 
 // Seed from MAVLOC_TEST_SEED if set, else a fixed default; the seed is
@@ -54,5 +58,26 @@ inline std::string ReadText(const std::string& path) {
   ss << in.rdbuf();
   return ss.str();
 }
+
+// An exclusive lock on a file for the scope (flock): ctest runs every test
+// in its own process, and data shared by the tests is made by the first
+// process that takes the lock.
+class FileLock {
+ public:
+  explicit FileLock(const std::string& path) : fd_(::open(path.c_str(), O_RDWR | O_CREAT, 0644)) {
+    if (fd_ >= 0) ::flock(fd_, LOCK_EX);
+  }
+  ~FileLock() {
+    if (fd_ >= 0) {
+      ::flock(fd_, LOCK_UN);
+      ::close(fd_);
+    }
+  }
+  FileLock(const FileLock&) = delete;
+  FileLock& operator=(const FileLock&) = delete;
+
+ private:
+  int fd_;
+};
 
 }  // namespace mavloc::testing

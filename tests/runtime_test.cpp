@@ -36,50 +36,8 @@
 #include "runtime/profile.h"
 #include "tests/test_util.h"
 
-// ---- counting allocator (this test binary only) ------------------------------
-namespace {
-std::atomic<bool> g_count_allocations{false};
-std::atomic<long long> g_allocations{0};
-void* CountedAlloc(size_t n) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-  void* p = std::malloc(n ? n : 1);
-  if (!p) throw std::bad_alloc();
-  return p;
-}
-void* CountedAlignedAlloc(size_t n, std::align_val_t a) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-  const size_t align = std::max(static_cast<size_t>(a), sizeof(void*));
-  void* p = nullptr;
-  if (posix_memalign(&p, align, n ? n : 1) != 0) throw std::bad_alloc();
-  return p;
-}
-}  // namespace
-void* operator new(size_t n) { return CountedAlloc(n); }
-void* operator new[](size_t n) { return CountedAlloc(n); }
-void* operator new(size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return CountedAlloc(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return CountedAlloc(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new(size_t n, std::align_val_t a) { return CountedAlignedAlloc(n, a); }
-void* operator new[](size_t n, std::align_val_t a) { return CountedAlignedAlloc(n, a); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, size_t) noexcept { std::free(p); }
-void operator delete[](void* p, size_t) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, size_t, std::align_val_t) noexcept { std::free(p); }
+// The counting allocator of this test binary (replaces global operator new).
+#include "common/counting_allocator.h"
 
 namespace mavloc {
 namespace {
@@ -603,13 +561,10 @@ TEST(RuntimeLocalizer, ZeroAllocationsFromMatchingToOutputInSteadyState) {
   }
   EXPECT_GE(ok_warm, kFrames * 9 / 10) << "the steady state must exercise pose, covariance and output";
   // The counter itself works (else zero would prove nothing).
-  g_allocations = 0;
-  g_count_allocations = true;
+  counting_allocator::Start();
   { std::vector<int> probe(100); probe[0] = 1; }
-  g_count_allocations = false;
-  ASSERT_EQ(g_allocations.load(), 1);
-  g_allocations = 0;
-  g_count_allocations = true;
+  ASSERT_EQ(counting_allocator::Stop(), 1);
+  counting_allocator::Start();
   int ok = 0;
   for (int pass = 0; pass < 3; ++pass)
     for (int i = 0; i < kFrames; ++i) {
@@ -617,8 +572,8 @@ TEST(RuntimeLocalizer, ZeroAllocationsFromMatchingToOutputInSteadyState) {
       sink.Write(record);
       ok += record.status == PoseStatus::kOk;
     }
-  g_count_allocations = false;
-  EXPECT_EQ(g_allocations.load(), 0) << "heap allocations in " << 3 * kFrames << " steady-state frames";
+  const long long steady_allocations = counting_allocator::Stop();
+  EXPECT_EQ(steady_allocations, 0) << "heap allocations in " << 3 * kFrames << " steady-state frames";
   EXPECT_GE(ok, 3 * kFrames * 9 / 10);
   sink.Close();
 }

@@ -13,50 +13,8 @@
 
 #include "common/error.h"
 
-// ---- counting allocator (this benchmark binary only) --------------------------
-namespace {
-std::atomic<bool> g_count_allocations{false};
-std::atomic<long long> g_allocations{0};
-void* CountedAlloc(size_t n) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-  void* p = std::malloc(n ? n : 1);
-  if (!p) throw std::bad_alloc();
-  return p;
-}
-void* CountedAlignedAlloc(size_t n, std::align_val_t a) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-  const size_t align = std::max(static_cast<size_t>(a), sizeof(void*));
-  void* p = nullptr;
-  if (posix_memalign(&p, align, n ? n : 1) != 0) throw std::bad_alloc();
-  return p;
-}
-}  // namespace
-void* operator new(size_t n) { return CountedAlloc(n); }
-void* operator new[](size_t n) { return CountedAlloc(n); }
-void* operator new(size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return CountedAlloc(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return CountedAlloc(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new(size_t n, std::align_val_t a) { return CountedAlignedAlloc(n, a); }
-void* operator new[](size_t n, std::align_val_t a) { return CountedAlignedAlloc(n, a); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, size_t) noexcept { std::free(p); }
-void operator delete[](void* p, size_t) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, size_t, std::align_val_t) noexcept { std::free(p); }
+// The counting allocator of this benchmark binary (replaces global operator new).
+#include "common/counting_allocator.h"
 
 namespace mavloc::bench {
 
@@ -143,15 +101,9 @@ void Publish(const std::string& out_dir, const std::string& name, const std::str
   if (!f) throw InputError(path, "cannot write the table");
 }
 
-void StartCountingAllocations() {
-  g_allocations = 0;
-  g_count_allocations = true;
-}
+void StartCountingAllocations() { counting_allocator::Start(); }
 
-long long StopCountingAllocations() {
-  g_count_allocations = false;
-  return g_allocations.load();
-}
+long long StopCountingAllocations() { return counting_allocator::Stop(); }
 
 ProcessMemory ReadProcessMemory() {
   ProcessMemory m;

@@ -24,7 +24,11 @@ const char* kUsage =
     "  --threads N            workers, default 2\n"
     "  --no-refine            keep the geotag poses (no refinement against the model)\n"
     "  --max-features N       per cutout, default 2000\n"
-    "  --features orb|akaze   descriptor (must match the runtime's), default orb\n"
+    "  --features orb|akaze   descriptor (the tile tells the runtime), default orb\n"
+    "  --contrast-clip X      CLAHE clip limit before detection, 0 off, default 2\n"
+    "  --presmooth SIGMA      Gaussian blur before detection, px, 0 off, default 1\n"
+    "  --no-upright           ORB oriented by the intensity centroid (default: upright)\n"
+    "  --plain-features       no CLAHE, no presmoothing, not upright (tiles before tile 3)\n"
     "  --no-air-views         no views re-projected to drone viewpoints (builder/air_views.h)\n"
     "  --air-heights LIST     air view heights above the panorama, metres, default 3.5,8.5\n"
     "  --air-yaws LIST        air view yaws, degrees, default 0,60,90,120,180,240,270,300\n"
@@ -124,6 +128,20 @@ int main(int argc, char** argv) {
     } else if (a == "--features") {
       if (!value(&v) || !mavloc::ParseFeatureType(v, &options.features.features.type))
         return Usage("--features needs orb or akaze");
+    } else if (a == "--contrast-clip") {
+      double x = 0;
+      if (!value(&v) || !ParseDouble(v, &x)) return Usage("--contrast-clip needs a number");
+      options.features.features.contrast_clip = static_cast<float>(x);
+    } else if (a == "--presmooth") {
+      double x = 0;
+      if (!value(&v) || !ParseDouble(v, &x)) return Usage("--presmooth needs pixels");
+      options.features.features.presmooth_sigma_px = static_cast<float>(x);
+    } else if (a == "--no-upright") {
+      options.features.features.upright = false;
+    } else if (a == "--plain-features") {
+      options.features.features.contrast_clip = 0;
+      options.features.features.presmooth_sigma_px = 0;
+      options.features.features.upright = false;
     } else if (a == "--quiet") {
       options.progress = false;
     } else if (!a.empty() && a[0] == '-') {
@@ -133,6 +151,8 @@ int main(int argc, char** argv) {
     }
   }
   if (positional.size() != 1) return Usage("one DATASET directory expected");
+  // Upright steering is an ORB option; AKAZE keeps its own orientation.
+  if (options.features.features.type != mavloc::FeatureType::kOrb) options.features.features.upright = false;
   options.dataset_dir = positional[0];
   if (options.out_path.empty()) return Usage("--out is required");
   const std::string why = options.Check();

@@ -34,7 +34,7 @@
 namespace mavloc {
 
 struct DatabaseFeatureOptions {
-  FeatureOptions features;               // the runtime's extractor settings (type, FAST threshold, ...)
+  FeatureOptions features = DefaultTileFeatureOptions();  // the runtime's extractor settings, recorded in the tile
   ViewSimulationOptions views;           // ASIFT tilts and longitudes
   int max_features_per_cutout = 2000;    // strongest kept (by detector response)
   int discontinuity_radius_px = 2;

@@ -45,7 +45,7 @@ constexpr const char* kCoordVersion = "coordmaps 2";
 constexpr const char* kFeatureVersion = "features 2";
 constexpr const char* kAirViewVersion = "airviews 2";  // 2: confirmed by neighbouring panoramas
 constexpr const char* kIndexVersion = "index 1";
-constexpr const char* kTileVersion = "tile 2";  // 2: Cutout.kind
+constexpr const char* kTileVersion = "tile 3";  // 2: Cutout.kind; 3: Tile.feature_preprocessing
 constexpr const char* kBuilderVersion = "mavloc-build 0.1";
 
 using Clock = std::chrono::steady_clock;
@@ -279,6 +279,8 @@ std::string FeatureOptionsText(const DatabaseFeatureOptions& o) {
   const FeatureOptions& f = o.features;
   t << "type=" << FeatureTypeName(f.type) << " levels=" << f.pyramid_levels << " scale=" << f.scale_factor
     << " fast=" << f.fast_threshold << " edge=" << f.edge_threshold_px << " akaze=" << f.akaze_threshold
+    << " clahe=" << FormatDouble(f.contrast_clip) << "/" << f.contrast_tile_px
+    << " presmooth=" << FormatDouble(f.presmooth_sigma_px) << " upright=" << f.upright
     << " original=" << o.views.include_original << " tilts=";
   for (double x : o.views.tilts) t << FormatDouble(x) << ",";
   t << " lon_step=" << o.views.longitude_step_deg << " per_view=" << o.views.max_keypoints_per_view
@@ -801,6 +803,10 @@ BuildReport RunBuild(const BuildOptions& options) {
   content.crs = geodesy.world_crs();
   content.origin = origin;
   content.descriptor_type = TileDescriptorType(options.features.features.type);
+  content.feature_preprocessing.contrast_clip = options.features.features.contrast_clip;
+  content.feature_preprocessing.contrast_tile_px = static_cast<uint32_t>(options.features.features.contrast_tile_px);
+  content.feature_preprocessing.presmooth_sigma_px = options.features.features.presmooth_sigma_px;
+  content.feature_preprocessing.upright = options.features.features.upright;
   content.descriptor_bytes = kDescriptorStrideBytes;
   std::vector<std::vector<CutoutFeatures>> features_of(panos.size());
   auto append_features = [&](const CutoutFeatures& f) {

@@ -167,6 +167,12 @@ void CheckTileContent(const TileContent& c, const std::string& path) {
       fail("cutout '" + k.id + "' features exceed the " + std::to_string(features) + " keypoints");
   }
   if (features > 0 && c.descriptor_bytes == 0) fail("descriptor_bytes is 0");
+  {
+    const TileFeaturePreprocessing& fp = c.feature_preprocessing;
+    if (!(fp.contrast_clip >= 0 && fp.contrast_clip <= 40) || fp.contrast_tile_px < 8 ||
+        !(fp.presmooth_sigma_px >= 0 && fp.presmooth_sigma_px <= 5))
+      fail("feature preprocessing out of range (contrast_clip [0, 40], contrast_tile_px >= 8, presmooth [0, 5])");
+  }
   if (c.descriptors.size() != features * uint64_t{c.descriptor_bytes})
     fail(std::to_string(c.descriptors.size()) + " descriptor bytes for " + std::to_string(features) + " x " +
          std::to_string(c.descriptor_bytes));
@@ -261,10 +267,14 @@ void WriteTile(const std::string& path, const TileContent& c, const TileWriteOpt
       fbb.CreateString(pv.dataset_path), fbb.CreateString(pv.options_text), fbb.CreateString(pv.created_utc),
       fbb.CreateVector(timings));
 
+  const TileFeaturePreprocessing& fp = c.feature_preprocessing;
+  const auto preprocessing = fb::CreateFeaturePreprocessing(fbb, fp.contrast_clip, fp.contrast_tile_px,
+                                                            fp.presmooth_sigma_px, fp.upright);
+
   const fb::Vec3d origin(c.origin.x(), c.origin.y(), c.origin.z());
   const auto root = fb::CreateTile(fbb, fb::SchemaVersion::Current, fbb.CreateString(c.crs), &origin, panoramas,
                                    cutouts, keypoints, c.descriptor_type, c.descriptor_bytes, descriptors, points3d,
-                                   quality, grid_fb, global, provenance);
+                                   quality, grid_fb, global, provenance, preprocessing);
   fb::FinishTileBuffer(fbb, root);
   const uint8_t* payload = fbb.GetBufferPointer();
   const uint64_t payload_size = fbb.GetSize();

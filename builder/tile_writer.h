@@ -76,6 +76,7 @@ struct TileContent {
   std::vector<uint8_t> descriptors;     // keypoints.size() * descriptor_bytes
   std::vector<TilePoint3f> points3d;    // relative to origin
   std::vector<float> feature_quality;   // per feature, or empty
+  TileFeaturePreprocessing feature_preprocessing;  // how the descriptors were computed
   double grid_cell_m = 25.0;            // spatial index cell size
   TileContentGlobalIndex global_index;
   TileContentProvenance provenance;

@@ -148,7 +148,10 @@ int SimulateAndExtract(const cv::Mat& cutout, const cv::Mat& valid_mask,
   std::vector<cv::KeyPoint> keypoints;
   for (const SimulatedView& view : views) {
     RenderView(cutout, valid_mask, view, &image, &mask);
-    extractor.Detect(image, mask, &keypoints, &descriptors);
+    cv::Matx33d sim_from_cutout;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) sim_from_cutout(r, c) = view.sim_from_cutout(r, c);
+    extractor.Detect(image, mask, &keypoints, &descriptors, &sim_from_cutout);
     const Eigen::Matrix3d cutout_from_sim = view.sim_from_cutout.inverse();
     for (size_t i = 0; i < keypoints.size(); ++i) {
       const cv::KeyPoint& k = keypoints[i];

@@ -96,6 +96,14 @@ struct TileKeypoint {
 struct TilePoint3f {
   float x = 0, y = 0, z = 0;  // metres, relative to the tile origin
 };
+// Tile.feature_preprocessing as plain values (schemas/tile.fbs); the
+// defaults are what a tile without the table means.
+struct TileFeaturePreprocessing {
+  float contrast_clip = 0;
+  uint32_t contrast_tile_px = 64;
+  float presmooth_sigma_px = 0;
+  bool upright = false;
+};
 struct TilePosting {
   uint32_t cutout = 0;
   float weight = 0;

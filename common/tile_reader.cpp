@@ -207,6 +207,16 @@ void TileReader::VerifyContent() {
   feature_quality_ = SpanOf<float>(root_->feature_quality());
   descriptor_type_ = root_->descriptor_type();
   descriptor_bytes_ = root_->descriptor_bytes();
+  if (const fb::FeaturePreprocessing* fp = root_->feature_preprocessing()) {
+    feature_preprocessing_.contrast_clip = fp->contrast_clip();
+    feature_preprocessing_.contrast_tile_px = fp->contrast_tile_px();
+    feature_preprocessing_.presmooth_sigma_px = fp->presmooth_sigma_px();
+    feature_preprocessing_.upright = fp->upright();
+    if (!(feature_preprocessing_.contrast_clip >= 0 && feature_preprocessing_.contrast_clip <= 40) ||
+        feature_preprocessing_.contrast_tile_px < 8 ||
+        !(feature_preprocessing_.presmooth_sigma_px >= 0 && feature_preprocessing_.presmooth_sigma_px <= 5))
+      fail("feature preprocessing out of range");
+  }
   const size_t features = keypoints_.size();
   if (features > 0 && descriptor_bytes_ == 0) fail("descriptor_bytes is 0 but there are features");
   if (descriptors_.size() != features * static_cast<uint64_t>(descriptor_bytes_))

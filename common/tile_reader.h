@@ -114,6 +114,8 @@ class TileReader {
   size_t num_features() const { return keypoints_.size(); }
   fb::DescriptorType descriptor_type() const { return descriptor_type_; }
   uint32_t descriptor_bytes() const { return descriptor_bytes_; }  // stride
+  // How the descriptors were computed; the runtime must do the same.
+  const TileFeaturePreprocessing& feature_preprocessing() const { return feature_preprocessing_; }
   std::span<const TileKeypoint> keypoints() const { return keypoints_; }
   std::span<const uint8_t> descriptors() const { return descriptors_; }  // 64-byte aligned
   std::span<const TilePoint3f> points3d() const { return points3d_; }    // relative to origin()
@@ -171,6 +173,7 @@ class TileReader {
   const fb::Tile* root_ = nullptr;
   Vec3 origin_ = Vec3::Zero();
   fb::DescriptorType descriptor_type_ = fb::DescriptorType::None;
+  TileFeaturePreprocessing feature_preprocessing_;
   uint32_t descriptor_bytes_ = 0;
   std::span<const TileKeypoint> keypoints_;
   std::span<const uint8_t> descriptors_;

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
+#include <cmath>
 #include <numeric>
 #include <stdexcept>
 
@@ -33,7 +34,20 @@ std::string FeatureOptions::Check() const {
   if (fast_threshold < 1 || fast_threshold > 255) return "fast_threshold must be in [1, 255]";
   if (edge_threshold_px < 3) return "edge_threshold_px must be >= 3";
   if (!(akaze_threshold > 0.0f)) return "akaze_threshold must be > 0";
+  if (!(contrast_clip >= 0.0f && contrast_clip <= 40.0f)) return "contrast_clip must be in [0, 40]";
+  if (contrast_tile_px < 8) return "contrast_tile_px must be >= 8";
+  if (!(presmooth_sigma_px >= 0.0f && presmooth_sigma_px <= 5.0f)) return "presmooth_sigma_px must be in [0, 5]";
+  if (upright && type != FeatureType::kOrb) return "upright is implemented for ORB only";
   return "";
+}
+
+FeatureOptions DefaultTileFeatureOptions() {
+  FeatureOptions o;
+  o.contrast_clip = 2.0f;
+  o.contrast_tile_px = 64;
+  o.presmooth_sigma_px = 1.0f;
+  o.upright = true;
+  return o;
 }
 
 void FeatureSet::FreeDeleter::operator()(uint8_t* p) const { std::free(p); }
@@ -71,13 +85,15 @@ FeatureExtractor::FeatureExtractor(const FeatureOptions& options) : options_(opt
     detector_ = cv::AKAZE::create(cv::AKAZE::DESCRIPTOR_MLDB, 0, 3, options.akaze_threshold, 4, 4,
                                   cv::KAZE::DIFF_PM_G2);
   }
+  if (options.contrast_clip > 0) clahe_ = cv::createCLAHE(options.contrast_clip);
   cv_keypoints_.reserve(static_cast<size_t>(options.max_keypoints) * 2);
 }
 
 FeatureExtractor::~FeatureExtractor() = default;
 
 void FeatureExtractor::Detect(const cv::Mat& image, const cv::Mat& mask,
-                              std::vector<cv::KeyPoint>* keypoints, cv::Mat* descriptors) {
+                              std::vector<cv::KeyPoint>* keypoints, cv::Mat* descriptors,
+                              const cv::Matx33d* image_from_reference) {
   const cv::Mat* gray = &image;
   if (image.channels() == 3) {
     cv::cvtColor(image, gray_, cv::COLOR_BGR2GRAY);
@@ -86,8 +102,42 @@ void FeatureExtractor::Detect(const cv::Mat& image, const cv::Mat& mask,
     cv::cvtColor(image, gray_, cv::COLOR_BGRA2GRAY);
     gray = &gray_;
   }
+  if (clahe_) {
+    const int tiles_x = std::max(1, (gray->cols + options_.contrast_tile_px / 2) / options_.contrast_tile_px);
+    const int tiles_y = std::max(1, (gray->rows + options_.contrast_tile_px / 2) / options_.contrast_tile_px);
+    clahe_->setTilesGridSize(cv::Size(tiles_x, tiles_y));
+    clahe_->apply(*gray, normalized_);
+    gray = &normalized_;
+  }
+  if (options_.presmooth_sigma_px > 0) {
+    cv::GaussianBlur(*gray, smoothed_, cv::Size(), options_.presmooth_sigma_px, options_.presmooth_sigma_px,
+                     cv::BORDER_REPLICATE);
+    gray = &smoothed_;
+  }
   keypoints->clear();
-  detector_->detectAndCompute(*gray, mask, *keypoints, *descriptors);
+  if (!options_.upright) {
+    detector_->detectAndCompute(*gray, mask, *keypoints, *descriptors);
+  } else {
+    detector_->detect(*gray, *keypoints, mask);
+    const cv::Matx33d reference_from_image =
+        image_from_reference ? image_from_reference->inv() : cv::Matx33d::eye();
+    for (cv::KeyPoint& k : *keypoints) {
+      k.angle = 0;
+      if (!image_from_reference) continue;
+      // The reference x axis at this keypoint: map the keypoint back, step
+      // one pixel along x in the reference, map forward.
+      const cv::Matx33d& h = *image_from_reference;
+      const cv::Vec3d r = reference_from_image * cv::Vec3d(k.pt.x, k.pt.y, 1.0);
+      const cv::Vec3d a = h * cv::Vec3d(r[0] / r[2], r[1] / r[2], 1.0);
+      const cv::Vec3d b = h * cv::Vec3d(r[0] / r[2] + 1.0, r[1] / r[2], 1.0);
+      const double dx = b[0] / b[2] - a[0] / a[2], dy = b[1] / b[2] - a[1] / a[2];
+      double angle = std::atan2(dy, dx) * 180.0 / CV_PI;
+      if (angle < 0) angle += 360.0;
+      k.angle = static_cast<float>(angle);
+    }
+    // ORB keeps the provided angles when it only describes.
+    detector_->compute(*gray, *keypoints, *descriptors);
+  }
   // AKAZE has no keypoint budget of its own: keep the strongest. Stable order
   // on ties keeps the result deterministic.
   if (static_cast<int>(keypoints->size()) > options_.max_keypoints) {

@@ -19,6 +19,7 @@
 
 #include <opencv2/core.hpp>
 #include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
 
 namespace mavloc {
 
@@ -46,9 +47,30 @@ struct FeatureOptions {
   // AKAZE only: detector response threshold.
   float akaze_threshold = 0.0008f;
 
+  // Preprocessing and orientation, chosen by the builder and recorded in the
+  // tile (Tile.feature_preprocessing) so that the runtime describes its
+  // frames the same way. The defaults are the tiles of sessions 1-2 (none).
+  // Why: the frame and the database view differ by sun, season, exposure and
+  // sensor noise. Measured on 30 frames of the small world against a view
+  // rendered at the true pose (docs/matcher.md), correct ratio-test matches
+  // per frame: plain ORB 12.9, +CLAHE 29.6, +upright 53.0, +blur 62.1.
+  float contrast_clip = 0;      // CLAHE clip limit (0: off)
+  int contrast_tile_px = 64;    // CLAHE tile edge in pixels (the grid follows the image size)
+  float presmooth_sigma_px = 0; // Gaussian blur before detection (0: off); evens out noise and resampling blur
+  // ORB only: the descriptor is steered by the direction of the reference
+  // image's x axis instead of the patch's intensity centroid. The drone flies
+  // with small roll and every database view is rendered upright, so the
+  // centroid angle only adds noise (and confuses rotated look-alikes).
+  bool upright = false;
+
   // Empty if valid, else the reason.
   std::string Check() const;
 };
+
+// What mavloc-build describes tiles with unless told otherwise (and
+// mavloc-match, to show the same matcher): ORB with CLAHE (clip 2), a
+// 1 px presmoothing and upright descriptors.
+FeatureOptions DefaultTileFeatureOptions();
 
 // A keypoint in image pixels (OpenCV convention, top-left pixel centre at 0,0).
 struct Keypoint {
@@ -105,14 +127,19 @@ class FeatureExtractor {
   // or 8-bit, non-zero where keypoints may lie. Keeps the max_keypoints
   // strongest, at most out->capacity(). Returns the count written.
   int Extract(const cv::Mat& gray, const cv::Mat& mask, FeatureSet* out);
-  // The same, as OpenCV types (for the builder and tools).
+  // The same, as OpenCV types (for the builder and tools). With upright,
+  // image_from_reference (if given) is the homography from the reference
+  // image (whose x axis is "horizontal", e.g. a cutout) to this image (a
+  // simulated view of it): each descriptor is steered along the reference x
+  // axis as it appears at that keypoint. Without it, along this image's x axis.
   void Detect(const cv::Mat& gray, const cv::Mat& mask, std::vector<cv::KeyPoint>* keypoints,
-              cv::Mat* descriptors);
+              cv::Mat* descriptors, const cv::Matx33d* image_from_reference = nullptr);
 
  private:
   FeatureOptions options_;
   cv::Ptr<cv::Feature2D> detector_;
-  cv::Mat gray_;
+  cv::Ptr<cv::CLAHE> clahe_;
+  cv::Mat gray_, normalized_, smoothed_;
   std::vector<cv::KeyPoint> cv_keypoints_;
   cv::Mat cv_descriptors_;
 };

@@ -122,7 +122,7 @@ int main(int argc, char** argv) {
     }
 
     Localizer localizer(*tile, *camera, profile);
-    FrontEnd front(*camera, profile, QueryFeatureTypeForTile(*tile));
+    FrontEnd front(*camera, profile, QueryFeatureOptionsForTile(*tile));
     PosesSink sink(out);
     std::fprintf(stderr,
                  "mavloc-localize: tile %s (%zu cutouts, %zu features, opened in %.1f ms), %s, "

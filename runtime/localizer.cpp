@@ -65,12 +65,24 @@ const char* PriorKindName(PriorKind kind) {
 
 // ---- front end --------------------------------------------------------------------
 
-FrontEnd::FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, FeatureType type)
+FeatureOptions QueryFeatureOptionsForTile(const TileReader& tile) {
+  FeatureOptions fo;
+  fo.type = QueryFeatureTypeForTile(tile);
+  const TileFeaturePreprocessing& p = tile.feature_preprocessing();
+  fo.contrast_clip = p.contrast_clip;
+  fo.contrast_tile_px = static_cast<int>(p.contrast_tile_px);
+  fo.presmooth_sigma_px = p.presmooth_sigma_px;
+  fo.upright = p.upright;
+  const std::string why = fo.Check();
+  if (!why.empty()) throw InputError(tile.path(), "feature preprocessing the runtime cannot do: " + why);
+  return fo;
+}
+
+FrontEnd::FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, const FeatureOptions& tile_features)
     : camera_(camera), undistorted_(camera.camera.Undistorted()), budget_ms_(profile.budget_ms) {
   const std::string why = profile.Check();
   if (!why.empty()) throw InputError("profile", why);
-  FeatureOptions fo;
-  fo.type = type;
+  FeatureOptions fo = tile_features;
   fo.max_keypoints = profile.max_keypoints;
   fo.fast_threshold = profile.fast_threshold;
   extractor_ = std::make_unique<FeatureExtractor>(fo);

@@ -69,11 +69,16 @@ struct PreparedFrame {
 // Throws InputError(tile path) if the tile holds no features or a kind the
 // runtime does not extract.
 FeatureType QueryFeatureTypeForTile(const TileReader& tile);
+// The extractor settings of the tile (type and Tile.feature_preprocessing);
+// FrontEnd takes the keypoint budget and FAST threshold from the profile.
+FeatureOptions QueryFeatureOptionsForTile(const TileReader& tile);
 
 class FrontEnd {
  public:
   // Throws InputError if the profile or camera is unusable.
-  FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, FeatureType type);
+  // tile_features: QueryFeatureOptionsForTile (or FeatureOptions{} for a
+  // plain ORB front end).
+  FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, const FeatureOptions& tile_features);
   ~FrontEnd();
 
   // read: what the source returned for `frame`. Fills *out; never throws. A

@@ -84,12 +84,13 @@ TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
   EXPECT_EQ(m.missing_rows, 0);
   EXPECT_EQ(m.rows, m.frames);
   // Today's level (see the header), a guard against regressions: at least
-  // two of the 30 frames within (0.5 m, 5 deg) (recall[1]) and within
-  // (5 m, 10 deg) (recall[3]). Measured: 4 of 30 (13.3%) in both, 6 ok, gross
-  // errors 33% (before the multi-view check's final parameters: 2 of 30).
-  EXPECT_GE(m.recall[1], 2.0 / 30 - 1e-9);
-  EXPECT_GE(m.recall[3], 2.0 / 30 - 1e-9);
-  EXPECT_GE(m.ok, 3);
+  // seven of the 30 frames within (0.5 m, 5 deg) (recall[1]) and within
+  // (5 m, 10 deg) (recall[3]). Measured with the tile 3 features (CLAHE,
+  // presmoothing, upright ORB): 11 of 30 (36.7%) in both, 13 ok, gross errors
+  // 15%; with plain ORB (sessions 1-2) 4 of 30, 6 ok, gross errors 33%.
+  EXPECT_GE(m.recall[1], 7.0 / 30 - 1e-9);
+  EXPECT_GE(m.recall[3], 7.0 / 30 - 1e-9);
+  EXPECT_GE(m.ok, 8);
 }
 
 }  // namespace

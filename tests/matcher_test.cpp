@@ -265,6 +265,15 @@ struct HerzJesus {
 
 // ---- real photographs ---------------------------------------------------------
 
+// The matcher with plain, rotation-invariant ORB (mavloc-build --plain-features):
+// for pairs whose camera rotates about its axis (the Oxford sequences), where
+// the tile default's upright descriptors cannot work by design.
+PairMatchOptions RotationInvariantOptions() {
+  PairMatchOptions o;
+  o.features = FeatureOptions{};
+  return o;
+}
+
 // 0000 looks at the facade at ~47 deg, 0007 at ~15 deg (nearly head-on).
 // The query (drone-like) is the oblique one, the database the head-on one.
 TEST(MatcherRealData, HerzJesusObliqueVsHeadOn) {
@@ -277,23 +286,32 @@ TEST(MatcherRealData, HerzJesusObliqueVsHeadOn) {
   EXPECT_LT(angle_db, 20.0);
   const Eigen::Matrix3d a_from_b = PlaneHomography(hj.camera[7], hj.camera[0], hj.plane_n, hj.plane_d);
 
-  PairMatchOptions options;
-  const PairMatchResult r = MatchImagePair(hj.image[0], hj.image[7], options);
-  const int ours_correct = CountCorrect(r.verified, a_from_b);
-  const int raw_correct = CountCorrect(r.raw, a_from_b);
   const SiftPairs sift = SiftRatioMatches(hj.image[0], hj.image[7]);
   const int sift_correct = CountCorrect(sift, a_from_b);
-  std::printf("ours: %zu raw (%d correct), %zu verified (%d correct); SIFT+ratio: %zu (%d correct)\n",
-              r.raw.size(), raw_correct, r.verified.size(), ours_correct, sift.a.size(), sift_correct);
-  // Measured: 32 verified, 23 correct (72%); SIFT 67 with 2 correct (3%).
-  // Bounds leave room for OpenCV version differences; the correct-within-3-px
-  // count is also limited by the facade's relief (pilasters, recessed windows
-  // are off the plane and count as wrong).
-  EXPECT_GE(ours_correct, 15);
-  EXPECT_GE(static_cast<double>(ours_correct), 0.6 * static_cast<double>(r.verified.size()));
+  std::printf("SIFT+ratio: %zu (%d correct)\n", sift.a.size(), sift_correct);
   EXPECT_LT(sift_correct, 10);
   EXPECT_LT(static_cast<double>(sift_correct), 0.2 * static_cast<double>(sift.a.size()));
-  EXPECT_GT(ours_correct, 2 * sift_correct);
+  // The tile default (CLAHE, presmoothing, upright; chosen for the drone
+  // flight, docs/matcher.md) and plain ORB. Measured: default 15 verified,
+  // 11 correct; plain 34 verified, 21 correct; SIFT 77 with 2 correct (3%).
+  // CLAHE costs matches on this same-light pair: it amplifies the texture of
+  // the stone that the other view sees differently; it pays off under the
+  // lighting change of the flight. Bounds leave room for OpenCV version
+  // differences; the correct-within-3-px count is also limited by the
+  // facade's relief (pilasters, recessed windows are off the plane and count
+  // as wrong).
+  for (const bool plain : {false, true}) {
+    SCOPED_TRACE(plain ? "plain ORB" : "tile default features");
+    const PairMatchOptions options = plain ? RotationInvariantOptions() : PairMatchOptions{};
+    const PairMatchResult r = MatchImagePair(hj.image[0], hj.image[7], options);
+    const int ours_correct = CountCorrect(r.verified, a_from_b);
+    const int raw_correct = CountCorrect(r.raw, a_from_b);
+    std::printf("%s: %zu raw (%d correct), %zu verified (%d correct)\n", plain ? "plain" : "default", r.raw.size(),
+                raw_correct, r.verified.size(), ours_correct);
+    EXPECT_GE(ours_correct, plain ? 15 : 7);
+    EXPECT_GE(static_cast<double>(ours_correct), 0.6 * static_cast<double>(r.verified.size()));
+    EXPECT_GT(ours_correct, 2 * sift_correct);
+  }
 }
 
 // The head-on facade 0007 warped to a virtual camera that orbits the facade
@@ -318,17 +336,23 @@ TEST(MatcherRealData, HerzJesusSyntheticOblique) {
   cv::Mat query;
   cv::warpPerspective(hj.image[7], query, ToCv(a_from_b), hj.image[7].size(), cv::INTER_AREA);
 
-  const PairMatchResult r = MatchImagePair(query, hj.image[7], PairMatchOptions{});
-  const int ours_correct = CountCorrect(r.verified, a_from_b);
   const SiftPairs sift = SiftRatioMatches(query, hj.image[7]);
   const int sift_correct = CountCorrect(sift, a_from_b);
-  std::printf("ours: %zu verified (%d correct); SIFT+ratio: %zu (%d correct)\n", r.verified.size(), ours_correct,
-              sift.a.size(), sift_correct);
-  // Measured: 185 verified, 184 correct; SIFT 84 with 41 correct (49%).
-  EXPECT_GE(ours_correct, 100);
-  EXPECT_GE(static_cast<double>(ours_correct), 0.9 * static_cast<double>(r.verified.size()));
+  std::printf("SIFT+ratio: %zu (%d correct)\n", sift.a.size(), sift_correct);
   EXPECT_LT(static_cast<double>(sift_correct), 0.65 * static_cast<double>(sift.a.size()));
-  EXPECT_GT(ours_correct, 2 * sift_correct);
+  // Measured: tile default 62 verified, 62 correct (upright steering loses
+  // matches where the facade's horizontals converge at 62 deg); plain ORB 184
+  // verified, 180 correct; SIFT 84 with 45 correct (54%).
+  for (const bool plain : {false, true}) {
+    SCOPED_TRACE(plain ? "plain ORB" : "tile default features");
+    const PairMatchOptions options = plain ? RotationInvariantOptions() : PairMatchOptions{};
+    const PairMatchResult r = MatchImagePair(query, hj.image[7], options);
+    const int ours_correct = CountCorrect(r.verified, a_from_b);
+    std::printf("%s: %zu verified (%d correct)\n", plain ? "plain" : "default", r.verified.size(), ours_correct);
+    EXPECT_GE(ours_correct, plain ? 100 : 45);
+    EXPECT_GE(static_cast<double>(ours_correct), 0.9 * static_cast<double>(r.verified.size()));
+    EXPECT_GT(ours_correct, plain ? 2 * sift_correct : sift_correct);
+  }
 }
 
 struct OxfordCase {
@@ -340,6 +364,7 @@ struct OxfordCase {
 class MatcherOxford : public ::testing::TestWithParam<OxfordCase> {};
 
 // img1 (database) vs imgN (query, zoom + rotation); H1toNp maps img1 to imgN.
+// Rotation-invariant features: the camera turns by up to ~45 deg.
 TEST_P(MatcherOxford, ManyCorrectMatches) {
   const OxfordCase c = GetParam();
   const std::string dir = kRealData + "oxford/" + c.sequence + "/";
@@ -347,7 +372,7 @@ TEST_P(MatcherOxford, ManyCorrectMatches) {
   const cv::Mat db = ReadGray(dir + "img1" + ext);
   const cv::Mat query = ReadGray(dir + "img" + std::to_string(c.n) + ext);
   const Eigen::Matrix3d a_from_b = ReadOxfordHomography(dir + "H1to" + std::to_string(c.n) + "p");
-  const PairMatchResult r = MatchImagePair(query, db, PairMatchOptions{});
+  const PairMatchResult r = MatchImagePair(query, db, RotationInvariantOptions());
   const int correct = CountCorrect(r.verified, a_from_b);
   std::printf("%s 1->%d: %zu raw, %zu verified, %d correct\n", c.sequence, c.n, r.raw.size(), r.verified.size(),
               correct);
@@ -628,17 +653,27 @@ TEST(Matcher, NoHeapAllocationPerCall) {
 // ---- determinism ---------------------------------------------------------------
 
 TEST(Matcher, DeterministicEndToEnd) {
-  const cv::Mat db = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
-  const cv::Mat query = ReadGray(kRealData + "oxford/boat/img3.pgm", 2);
-  const PairMatchResult r1 = MatchImagePair(query, db, PairMatchOptions{});
-  const PairMatchResult r2 = MatchImagePair(query, db, PairMatchOptions{});
-  ASSERT_EQ(r1.raw.size(), r2.raw.size());
-  ASSERT_EQ(r1.verified.size(), r2.verified.size());
-  EXPECT_GT(r1.verified.size(), 10u);
-  for (size_t i = 0; i < r1.verified.size(); ++i) {
-    EXPECT_EQ(r1.verified[i].xa, r2.verified[i].xa);
-    EXPECT_EQ(r1.verified[i].yb, r2.verified[i].yb);
-    EXPECT_EQ(r1.verified[i].score, r2.verified[i].score);
+  // Both feature settings: rotation-invariant on the rotated boat pair, the
+  // tile default (CLAHE, presmoothing, upright) on the Herz-Jesus facade.
+  struct Case {
+    cv::Mat query, db;
+    PairMatchOptions options;
+  };
+  const HerzJesus& hj = HerzJesus::Get();
+  const Case cases[] = {{ReadGray(kRealData + "oxford/boat/img3.pgm", 2), ReadGray(kRealData + "oxford/boat/img1.pgm", 2),
+                         RotationInvariantOptions()},
+                        {hj.image[0], hj.image[7], PairMatchOptions{}}};
+  for (const Case& c : cases) {
+    const PairMatchResult r1 = MatchImagePair(c.query, c.db, c.options);
+    const PairMatchResult r2 = MatchImagePair(c.query, c.db, c.options);
+    ASSERT_EQ(r1.raw.size(), r2.raw.size());
+    ASSERT_EQ(r1.verified.size(), r2.verified.size());
+    EXPECT_GT(r1.verified.size(), 5u);
+    for (size_t i = 0; i < r1.verified.size(); ++i) {
+      EXPECT_EQ(r1.verified[i].xa, r2.verified[i].xa);
+      EXPECT_EQ(r1.verified[i].yb, r2.verified[i].yb);
+      EXPECT_EQ(r1.verified[i].score, r2.verified[i].score);
+    }
   }
 }
 
@@ -715,6 +750,65 @@ TEST(Features, BudgetAndOptionsChecked) {
   EXPECT_THROW(FeatureExtractor{fo}, std::invalid_argument);
 }
 
+// Upright ORB steered through a known homography: every keypoint of the
+// rotated view carries the direction of the reference x axis (the rotation
+// angle), and the descriptors then match the reference's upright ones; a
+// view without a homography gets angle 0.
+TEST(Features, UprightDescriptorsFollowTheReferenceAxis) {
+  const uint64_t seed = TestSeed();
+  SCOPED_TRACE("seed " + std::to_string(seed) + " (replay with MAVLOC_TEST_SEED)");
+  std::mt19937_64 rng(seed);
+  const cv::Mat reference = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
+  ASSERT_FALSE(reference.empty());
+  FeatureOptions fo = DefaultTileFeatureOptions();
+  fo.max_keypoints = 800;
+  FeatureExtractor fx(fo);
+  std::vector<cv::KeyPoint> kr, kv;
+  cv::Mat dr, dv;
+  fx.Detect(reference, cv::Mat(), &kr, &dr);
+  ASSERT_GT(kr.size(), 200u);
+  for (const cv::KeyPoint& k : kr) ASSERT_EQ(k.angle, 0.0f);
+  for (int round = 0; round < 3; ++round) {
+    const double angle_deg = std::uniform_real_distribution<double>(-60, 60)(rng);
+    const cv::Mat a = cv::getRotationMatrix2D(cv::Point2f(reference.cols * 0.5f, reference.rows * 0.5f), angle_deg, 1.0);
+    cv::Matx33d view_from_reference = cv::Matx33d::eye();
+    for (int r = 0; r < 2; ++r)
+      for (int c = 0; c < 3; ++c) view_from_reference(r, c) = a.at<double>(r, c);
+    cv::Mat view;
+    cv::warpAffine(reference, view, a, reference.size());
+    cv::Mat mask(view.size(), CV_8U, cv::Scalar(0));
+    cv::warpAffine(cv::Mat(reference.size(), CV_8U, cv::Scalar(255)), mask, a, reference.size());
+    cv::erode(mask, mask, cv::Mat(), cv::Point(-1, -1), 20);
+    fx.Detect(view, mask, &kv, &dv, &view_from_reference);
+    ASSERT_GT(kv.size(), 200u);
+    // The image x axis turned by the rotation, as an OpenCV keypoint angle
+    // (degrees, clockwise on screen since y points down, in [0, 360)).
+    double expected = std::atan2(view_from_reference(1, 0), view_from_reference(0, 0)) * 180.0 / CV_PI;
+    if (expected < 0) expected += 360;
+    for (const cv::KeyPoint& k : kv) {
+      const double diff = std::abs(std::remainder(k.angle - expected, 360.0));
+      ASSERT_LT(diff, 1e-3) << "keypoint angle " << k.angle << " vs " << expected;
+    }
+    cv::BFMatcher bf(cv::NORM_HAMMING, true);
+    std::vector<cv::DMatch> m;
+    bf.match(dv, dr, m);
+    int correct = 0;
+    for (const cv::DMatch& d : m) {
+      const cv::Point2f p = kr[static_cast<size_t>(d.trainIdx)].pt;
+      const cv::Vec3d q = view_from_reference * cv::Vec3d(p.x, p.y, 1);
+      correct += std::hypot(q[0] - kv[static_cast<size_t>(d.queryIdx)].pt.x, q[1] - kv[static_cast<size_t>(d.queryIdx)].pt.y) < 3 ? 1 : 0;
+    }
+    std::printf("rotation %.1f deg: %zu mutual matches, %d correct\n", angle_deg, m.size(), correct);
+    EXPECT_GT(correct, 100);
+    EXPECT_GT(correct, static_cast<int>(m.size()) / 2);
+  }
+  fo.type = FeatureType::kAkaze;
+  EXPECT_FALSE(fo.Check().empty());  // upright is an ORB option
+  fo = DefaultTileFeatureOptions();
+  fo.contrast_clip = -1;
+  EXPECT_FALSE(fo.Check().empty());
+}
+
 // ---- the program ----------------------------------------------------------------
 
 TEST(MatchProgram, WritesCsvAndRefusesBadInput) {
@@ -723,7 +817,8 @@ TEST(MatchProgram, WritesCsvAndRefusesBadInput) {
   const std::string out = dir + "/mavloc_match_test.csv";
   const std::string a = kRealData + "oxford/boat/img3.pgm", b = kRealData + "oxford/boat/img1.pgm";
   std::remove(out.c_str());
-  int rc = std::system((bin + " " + a + " " + b + " --out " + out + " 2>/dev/null").c_str());
+  // The boat pair is rotated: rotation-invariant features.
+  int rc = std::system((bin + " " + a + " " + b + " --plain-features --out " + out + " 2>/dev/null").c_str());
   ASSERT_EQ(rc, 0);
   std::ifstream in(out);
   std::string header;

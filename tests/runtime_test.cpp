@@ -389,7 +389,7 @@ TEST(RuntimeFrameSource, MissingAndCorruptImagesAreBadFramesAndTheRunGoesOn) {
     RuntimeProfile profile = TestProfile();
     profile.threads = threads;
     Localizer localizer(*tile, *src.camera(), profile);
-    FrontEnd front(*src.camera(), profile, QueryFeatureTypeForTile(*tile));
+    FrontEnd front(*src.camera(), profile, QueryFeatureOptionsForTile(*tile));
     const std::string out = dir.File("poses.csv");
     PosesSink sink(out);
     TimingCounters counters;
@@ -412,7 +412,7 @@ TEST(RuntimeFrameSource, CameraYamlOfAnotherSizeGivesBadFrameRowsWithAClearMessa
   MakeBadFlight(dir, 320, 240);  // camera.yaml says 640 x 360
   FlightFolderSource source(dir.path().string());
   RuntimeProfile profile = TestProfile();
-  FrontEnd front(*source.camera(), profile, FeatureType::kOrb);
+  FrontEnd front(*source.camera(), profile, FeatureOptions{});
   Frame f;
   PreparedFrame prepared(profile.max_keypoints);
   ASSERT_EQ(source.Next(&f), FrameRead::kFrame);
@@ -819,7 +819,7 @@ TEST(RuntimePipeline, RenderedFlightSameOutputInBothThreadModesAndRuns) {
     profile.threads = threads;
     profile.budget_ms = budget_ms;
     Localizer localizer(*tile, *source.camera(), profile);
-    FrontEnd front(*source.camera(), profile, QueryFeatureTypeForTile(*tile));
+    FrontEnd front(*source.camera(), profile, QueryFeatureOptionsForTile(*tile));
     PosesSink sink(out);
     TimingCounters counters;
     PipelineOptions po;

@@ -60,6 +60,12 @@ TileContent RandomContent(uint64_t seed, const ContentSize& size = {}) {
   c.descriptor_type = fb::DescriptorType::OrbBinary;
   c.descriptor_bytes = size.descriptor_bytes;
   c.grid_cell_m = rng.Uniform(10, 40);
+  if (rng.Index(2) != 0) {  // else absent: the defaults (plain features)
+    c.feature_preprocessing.contrast_clip = static_cast<float>(rng.Uniform(0, 8));
+    c.feature_preprocessing.contrast_tile_px = static_cast<uint32_t>(8 + rng.Index(500));
+    c.feature_preprocessing.presmooth_sigma_px = static_cast<float>(rng.Uniform(0, 3));
+    c.feature_preprocessing.upright = rng.Index(2) != 0;
+  }
   for (int p = 0; p < size.panoramas; ++p) {
     TileContentPanorama pano;
     pano.id = "pano_" + std::to_string(p);
@@ -157,6 +163,10 @@ void ExpectSameTile(const TileContent& c, const TileReader& t) {
   EXPECT_EQ(t.schema_version(), kTileSchemaVersion);
   EXPECT_EQ(t.crs(), c.crs);
   EXPECT_EQ(t.origin(), c.origin);
+  EXPECT_EQ(t.feature_preprocessing().contrast_clip, c.feature_preprocessing.contrast_clip);
+  EXPECT_EQ(t.feature_preprocessing().contrast_tile_px, c.feature_preprocessing.contrast_tile_px);
+  EXPECT_EQ(t.feature_preprocessing().presmooth_sigma_px, c.feature_preprocessing.presmooth_sigma_px);
+  EXPECT_EQ(t.feature_preprocessing().upright, c.feature_preprocessing.upright);
   ASSERT_EQ(t.num_panoramas(), c.panoramas.size());
   for (size_t i = 0; i < c.panoramas.size(); ++i) {
     const TilePanoramaView p = t.panorama(i);

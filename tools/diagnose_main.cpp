@@ -88,7 +88,7 @@ int main(int argc, char** argv) {
     std::map<long long, Pose> true_pose;
     for (const FrameTruth& t : truth) true_pose[t.frame_id] = t.world_from_cam;
 
-    FrontEnd front(*source.camera(), profile, QueryFeatureTypeForTile(tile));
+    FrontEnd front(*source.camera(), profile, QueryFeatureOptionsForTile(tile));
     const PinholeCamera& cam = front.undistorted();
     MatcherOptions mo;
     mo.ratio = static_cast<float>(profile.match_ratio);

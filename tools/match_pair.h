@@ -16,7 +16,7 @@
 namespace mavloc {
 
 struct PairMatchOptions {
-  FeatureOptions features;          // query side; the database side uses the same type
+  FeatureOptions features = DefaultTileFeatureOptions();  // both sides (the database side: per simulated view)
   ViewSimulationOptions views;      // database side
   bool simulate_views = true;       // false: B is described once, like A
   MatcherOptions matcher;           // descriptor_bytes is set from features.type

@@ -100,7 +100,7 @@ int RunRuntime(const Args& args) {
   const ProcessMemory memory_before_tile = ReadProcessMemory();
   std::unique_ptr<TileReader> tile = TileReader::Open(db);
   const CameraInfo camera = FlightCamera(flight);
-  const FeatureType feature_type = QueryFeatureTypeForTile(*tile);
+  const FeatureOptions tile_features = QueryFeatureOptionsForTile(*tile);
 
   // ---- pipeline runs: 1 and 2 threads at the profile's budget, and 1
   // thread unlimited (mavloc-localize --deterministic: the accuracy the
@@ -127,7 +127,7 @@ int RunRuntime(const Args& args) {
       p.budget_ms = run.budget_ms;
       FlightFolderSource source(flight);
       Localizer localizer(*tile, camera, p);
-      FrontEnd front(camera, p, feature_type);
+      FrontEnd front(camera, p, tile_features);
       PosesSink sink(run.poses_path);
       PipelineOptions po;
       po.threads = run.threads;
@@ -160,7 +160,7 @@ int RunRuntime(const Args& args) {
     p.budget_ms = 0;  // the same work on every pass, whatever the machine's load
     FlightFolderSource source(flight);
     Localizer localizer(*tile, camera, p);
-    FrontEnd front(camera, p, feature_type);
+    FrontEnd front(camera, p, tile_features);
     Frame frame;
     std::vector<std::unique_ptr<PreparedFrame>> prepared;
     for (int i = 0;; ++i) {

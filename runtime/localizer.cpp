@@ -589,6 +589,10 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
     }
   }
   cov *= profile_.covariance_scale;
+  if (have_cov) {
+    cov.topLeftCorner<3, 3>().diagonal().array() += profile_.model_position_sigma_m * profile_.model_position_sigma_m;
+    cov(3, 3) += profile_.model_yaw_sigma_deg * profile_.model_yaw_sigma_deg;
+  }
 
   // ---- ambiguity (repetitive facades) ----
   // A window grid supports the true pose and poses shifted by whole window

@@ -53,6 +53,8 @@ void VisitFields(P& p, F&& f) {
   f("max_yaw_sigma_deg", p.max_yaw_sigma_deg);
   f("covariance", p.covariance);
   f("covariance_scale", p.covariance_scale);
+  f("model_position_sigma_m", p.model_position_sigma_m);
+  f("model_yaw_sigma_deg", p.model_yaw_sigma_deg);
   f("max_distance_to_cutout_m", p.max_distance_to_cutout_m);
   f("pano_height_above_ground_m", p.pano_height_above_ground_m);
   f("min_height_above_ground_m", p.min_height_above_ground_m);
@@ -188,6 +190,10 @@ std::string RuntimeProfile::Check() const {
   if (covariance != "analytic" && covariance != "monte_carlo" && covariance != "larger")
     return Reason("covariance", "must be analytic, monte_carlo or larger");
   if (!(covariance_scale > 0) || !std::isfinite(covariance_scale)) return Reason("covariance_scale", "must be > 0");
+  if (!(model_position_sigma_m >= 0) || !std::isfinite(model_position_sigma_m))
+    return Reason("model_position_sigma_m", "must be >= 0");
+  if (!(model_yaw_sigma_deg >= 0) || !std::isfinite(model_yaw_sigma_deg))
+    return Reason("model_yaw_sigma_deg", "must be >= 0");
   if (!(max_distance_to_cutout_m > 0)) return Reason("max_distance_to_cutout_m", "must be > 0");
   if (!std::isfinite(pano_height_above_ground_m)) return Reason("pano_height_above_ground_m", "must be finite");
   if (!std::isfinite(min_height_above_ground_m)) return Reason("min_height_above_ground_m", "must be finite");

@@ -72,6 +72,15 @@ struct RuntimeProfile {
   // "larger" (of the two valid ones, the one with the larger position trace).
   std::string covariance = "larger";
   double covariance_scale = 1.0;       // multiplies the reported covariance (calibration)
+  // The tile's own error, common to every match of a fix, added to the
+  // reported covariance (after the scale): the panorama pose left by the
+  // refinement (median 0.07 m, 0.09 deg on zurich, docs/builder.md) and the
+  // facade relief the LOD2 model does not have (recessed windows, cornices),
+  // which shifts whole groups of 3D points the same way. Neither averages
+  // out over the inliers, so the PnP covariance alone is too small
+  // (docs/runtime.md: 27% consistency without, 88% of the good fixes with).
+  double model_position_sigma_m = 0.15;
+  double model_yaw_sigma_deg = 0.1;
 
   // ---- plausibility -------------------------------------------------------------
   double max_distance_to_cutout_m = 25.0;  // the seed: never farther from the matched cutout's camera

@@ -91,6 +91,10 @@ TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
   EXPECT_GE(m.recall[1], 7.0 / 30 - 1e-9);
   EXPECT_GE(m.recall[3], 7.0 / 30 - 1e-9);
   EXPECT_GE(m.ok, 8);
+  // With the tile's model error in the covariance (profile
+  // model_position_sigma_m): measured 84.6% of the ok fixes inside their 95%
+  // ellipsoid, i.e. every fix but the two gross errors (without it: 23%).
+  EXPECT_GE(m.covariance_consistency, 0.6);
 }
 
 }  // namespace

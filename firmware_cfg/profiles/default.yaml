@@ -51,6 +51,8 @@ max_position_sigma_m: 10.0
 max_yaw_sigma_deg: 20.0
 covariance: "larger"        # analytic | monte_carlo | larger
 covariance_scale: 1.0
+model_position_sigma_m: 0.15        # the tile's own error, added to every fix's E, N, U variance
+model_yaw_sigma_deg: 0.1
 
 # ---- plausibility ----
 max_distance_to_cutout_m: 25.0

@@ -61,6 +61,7 @@ struct PreparedFrame {
   std::string message;
   SteadyClock::time_point captured{};  // deadline origin
   Deadline deadline;
+  SteadyClock::time_point prepared{};  // when the front end finished it
   StageTimes times;                   // capture, undistort, features
   FeatureSet features;                // keypoints in pixels of FrontEnd::undistorted()
 };

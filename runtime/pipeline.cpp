@@ -94,6 +94,14 @@ class IndexQueue {
 
 }  // namespace
 
+void ForgetTimeInTheRing(PreparedFrame* frame, SteadyClock::time_point now) {
+  if (frame->prepared == SteadyClock::time_point{} || now <= frame->prepared) return;
+  const SteadyClock::duration waited = now - frame->prepared;
+  frame->captured += waited;
+  if (!frame->deadline.unlimited()) frame->deadline.at += waited;
+  frame->prepared = now;
+}
+
 PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& localizer, PosesSink& sink,
                           const RuntimeProfile& profile, const PipelineOptions& options, TimingCounters* counters,
                           TrackingStage* tracking) {
@@ -143,6 +151,7 @@ PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& local
           break;
         }
         front.Prepare(read, frame, slots[static_cast<size_t>(index)].get());
+        slots[static_cast<size_t>(index)]->prepared = SteadyClock::now();
         {
           std::lock_guard<std::mutex> lock(mutex);
           ready.Push(index);
@@ -168,7 +177,9 @@ PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& local
         index = ready.Pop();
       }
       if (index == kEndMarker) break;
-      emitter.Emit(*slots[static_cast<size_t>(index)]);
+      PreparedFrame& prepared = *slots[static_cast<size_t>(index)];
+      if (!source.live()) ForgetTimeInTheRing(&prepared, SteadyClock::now());
+      emitter.Emit(prepared);
       {
         std::lock_guard<std::mutex> lock(mutex);
         free_slots.Push(index);

@@ -7,10 +7,14 @@
 //   of frame k+1 into a fixed ring of PreparedFrame slots (allocated at
 //   start-up, profile.ring_slots of them) while the calling thread matches
 //   and solves frame k. The producer waits for a free slot (it never drops a
-//   frame: every frame gets a row). A frame's deadline starts when the
+//   frame: every frame gets a row). A live frame's deadline starts when the
 //   source delivers it, so a frame that waited in the ring past its deadline
 //   is over_budget at once and costs the solver nothing: a late frame never
-//   delays the next one by more than the check.
+//   delays the next one by more than the check. A recorded source (flight
+//   folder, video file) is read ahead faster than a camera would deliver:
+//   its frames do not count the time they waited in the ring (as if
+//   captured just in time), else a slow solver would turn whole flights
+//   over_budget.
 //
 // Determinism: features depend on the image only, the solver runs frames in
 // input order and carries only its last pose between them, and each frame's
@@ -47,6 +51,12 @@ struct PipelineOptions {
   int max_logged_messages = 10;  // bad-frame messages printed to stderr, then only counted
   bool verbose = false;          // one line per frame on stderr
 };
+
+// A recorded source's frame taken by the solver at `now`: its capture time
+// and deadline move by the time it waited since `prepared` (the front end's
+// end), as if the camera had delivered it just in time. No-op before
+// preparation or for a frame taken at once.
+void ForgetTimeInTheRing(PreparedFrame* frame, SteadyClock::time_point now);
 
 // Runs until the source ends. The caller closes the sink. Throws only for
 // errors that stop the whole run (none per frame).

@@ -321,6 +321,32 @@ TEST(RuntimeBudget, DeadlinesAndPercentiles) {
   EXPECT_EQ(t.Summarise(Stage::kPose).samples, 0u);
 }
 
+// A recorded frame that waited in the ring: deadline and capture time move
+// by the wait (after the front end), an unlimited deadline stays unlimited,
+// and a frame taken at once or not yet prepared is left alone.
+TEST(RuntimeBudget, RecordedFramesDoNotCountTheirWaitInTheRing) {
+  using std::chrono::milliseconds;
+  const SteadyClock::time_point t0 = SteadyClock::now();
+  PreparedFrame f(16);
+  f.captured = t0;
+  f.deadline = Deadline::After(t0, 200);
+  ForgetTimeInTheRing(&f, t0 + milliseconds(500));  // not prepared: no-op
+  EXPECT_EQ(f.captured, t0);
+  f.prepared = t0 + milliseconds(30);
+  ForgetTimeInTheRing(&f, t0 + milliseconds(20));  // "taken" before it was ready: no-op
+  EXPECT_EQ(f.captured, t0);
+  ForgetTimeInTheRing(&f, t0 + milliseconds(530));  // waited 500 ms
+  EXPECT_EQ(f.captured, t0 + milliseconds(500));
+  EXPECT_EQ(f.deadline.at, t0 + milliseconds(700));
+  EXPECT_FALSE(f.deadline.PassedAt(t0 + milliseconds(600)));
+  PreparedFrame u(16);
+  u.captured = t0;
+  u.prepared = t0;
+  ForgetTimeInTheRing(&u, t0 + milliseconds(100));
+  EXPECT_TRUE(u.deadline.unlimited());
+  EXPECT_EQ(u.captured, t0 + milliseconds(100));
+}
+
 // ---- frame sources and bad input ------------------------------------------------------
 
 cv::Mat NoiseImage(int w, int h, uint64_t seed) {

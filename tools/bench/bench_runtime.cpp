@@ -233,7 +233,7 @@ int RunRuntime(const Args& args) {
     if (samples > 0) stages.rows.push_back(row);
   }
   text << "Per-stage latency (wall time per frame over the frames that ran the stage; total = capture to row, "
-          "including a frame's wait in the ring with 2 threads)\n\n"
+          "a recorded frame's wait in the ring with 2 threads not counted)\n\n"
        << stages.Markdown() << "\n";
 
   Table throughput;

@@ -227,6 +227,7 @@ TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& p) {
   TrackerOptions o;
   o.gate_chi2 = p.tracker_gate_chi2;
   o.max_rejected_streak = p.tracker_max_rejected_streak;
+  o.gps_sigma_m = p.tracker_gps_sigma_m;
   o.max_gap_s = p.tracker_max_gap_s;
   o.max_position_sigma_m = p.tracker_max_position_sigma_m;
   o.init_min_baseline_m = p.tracker_init_min_baseline_m;
@@ -276,7 +277,13 @@ void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTi
   tracker_.Predict(frame.t_s, vo_);
   last_had_fix_ = record->status == PoseStatus::kOk && record->source == PoseSource::kGlobal && record->has_pose;
   last_decision_ = FixDecision::kPending;
-  if (last_had_fix_) last_decision_ = tracker_.UpdateFix(record->world_from_cam, record->covariance);
+  if (last_had_fix_) {
+    Eigen::Vector2d gps_en;
+    const bool have_gps = frame.gps_lat_deg && frame.gps_lon_deg;
+    if (have_gps)
+      gps_en = geodesy_.WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, frame.gps_height_m.value_or(0.0)).head<2>();
+    last_decision_ = tracker_.UpdateFix(record->world_from_cam, record->covariance, have_gps ? &gps_en : nullptr);
+  }
   if (frame.mag_yaw_deg) tracker_.UpdateMagnetometer(*frame.mag_yaw_deg);
   if (tracker_.tracking()) {
     const bool applied =

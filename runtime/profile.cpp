@@ -69,6 +69,7 @@ void VisitFields(P& p, F&& f) {
   f("vo_min_inliers", p.vo_min_inliers);
   f("tracker_gate_chi2", p.tracker_gate_chi2);
   f("tracker_max_rejected_streak", p.tracker_max_rejected_streak);
+  f("tracker_gps_sigma_m", p.tracker_gps_sigma_m);
   f("tracker_max_gap_s", p.tracker_max_gap_s);
   f("tracker_max_position_sigma_m", p.tracker_max_position_sigma_m);
   f("tracker_init_min_baseline_m", p.tracker_init_min_baseline_m);
@@ -210,7 +211,10 @@ std::string RuntimeProfile::Check() const {
   if (!(vo_max_error_px > 0) || !std::isfinite(vo_max_error_px)) return Reason("vo_max_error_px", "must be > 0");
   if (vo_min_inliers < 8) return Reason("vo_min_inliers", "must be >= 8");
   if (!(tracker_gate_chi2 > 0) || !std::isfinite(tracker_gate_chi2)) return Reason("tracker_gate_chi2", "must be > 0");
-  if (tracker_max_rejected_streak < 1) return Reason("tracker_max_rejected_streak", "must be >= 1");
+  if (tracker_max_rejected_streak < 1 || tracker_max_rejected_streak > 16)
+    return Reason("tracker_max_rejected_streak", "must be in [1, 16]");
+  if (!(tracker_gps_sigma_m >= 0) || !std::isfinite(tracker_gps_sigma_m))
+    return Reason("tracker_gps_sigma_m", "must be >= 0 (0: GPS not used by the tracker)");
   if (!(tracker_max_gap_s > 0)) return Reason("tracker_max_gap_s", "must be > 0");
   if (!(tracker_max_position_sigma_m > 0)) return Reason("tracker_max_position_sigma_m", "must be > 0");
   if (!(tracker_init_min_baseline_m > 0)) return Reason("tracker_init_min_baseline_m", "must be > 0");

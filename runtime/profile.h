@@ -103,7 +103,8 @@ struct RuntimeProfile {
   double vo_max_error_px = 1.5;          // Sampson inlier threshold
   int vo_min_inliers = 15;               // fewer: no VO for the frame (constant-velocity prediction)
   double tracker_gate_chi2 = 16.25;      // a fix is accepted inside this Mahalanobis distance^2 (4 dof, 3 sigma)
-  int tracker_max_rejected_streak = 4;   // this many rejected fixes in a row: track lost
+  int tracker_max_rejected_streak = 4;   // this many rejected fixes in a row that agree with each other: track lost
+  double tracker_gps_sigma_m = 4.0;      // GPS horizontal sigma per axis for the start gate; 0: GPS not used
   double tracker_max_gap_s = 30.0;       // no accepted fix for this long: track lost
   double tracker_max_position_sigma_m = 10.0;  // larger position 1-sigma: track lost
   double tracker_init_min_baseline_m = 1.5;    // the two initialising fixes at least this far apart

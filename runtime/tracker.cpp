@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <string>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -50,7 +51,11 @@ const char* ToString(FixDecision d) {
 
 std::string TrackerOptions::Check() const {
   if (!(gate_chi2 > 0) || !(mag_gate_chi2 > 0)) return "tracker gates must be > 0";
-  if (max_rejected_streak < 1) return "tracker max_rejected_streak must be >= 1";
+  if (max_rejected_streak < 1 || max_rejected_streak > Tracker::kMaxStreak)
+    return "tracker max_rejected_streak must be in [1, " + std::to_string(Tracker::kMaxStreak) + "]";
+  if (!(streak_agreement_chi2 > 0)) return "tracker streak_agreement_chi2 must be > 0";
+  if (!(gps_sigma_m >= 0) || !std::isfinite(gps_sigma_m)) return "tracker gps_sigma_m must be >= 0";
+  if (!(gps_gate_chi2 > 0)) return "tracker gps_gate_chi2 must be > 0";
   if (!(max_gap_s > 0)) return "tracker max_gap_s must be > 0";
   if (!(max_position_sigma_m > 0)) return "tracker max_position_sigma_m must be > 0";
   if (!(init_min_baseline_m > 0)) return "tracker init_min_baseline_m must be > 0";
@@ -102,6 +107,31 @@ void Tracker::CheckLoss() {
   if (t_s_ - last_fix_t_s_ > o_.max_gap_s || !(x_(4) > 0) || !P_.allFinite()) return Lose();
   const Eigen::SelfAdjointEigenSolver<Mat3> eig(P_.topLeftCorner<3, 3>(), Eigen::EigenvaluesOnly);
   if (!(eig.eigenvalues().maxCoeff() <= o_.max_position_sigma_m * o_.max_position_sigma_m)) Lose();
+}
+
+bool Tracker::InsideGpsGate(const Vec3& position, const Mat4& cov_rad, const Eigen::Vector2d* gps_en) const {
+  if (gps_en == nullptr || !(o_.gps_sigma_m > 0) || !gps_en->allFinite()) return true;
+  const Eigen::Vector2d d = position.head<2>() - *gps_en;
+  const Eigen::Matrix2d S = cov_rad.topLeftCorner<2, 2>() + o_.gps_sigma_m * o_.gps_sigma_m * Eigen::Matrix2d::Identity();
+  return d.dot(S.ldlt().solve(d)) <= o_.gps_gate_chi2;
+}
+
+bool Tracker::StreakAgrees() const {
+  const int n = o_.max_rejected_streak;
+  if (rejected_streak_ < n) return false;
+  const RejectedFix& last = streak_[(rejected_streak_ - 1) % kMaxStreak];
+  for (int i = rejected_streak_ - n; i < rejected_streak_ - 1; ++i) {
+    const RejectedFix& f = streak_[i % kMaxStreak];
+    // fix_i - x_i - (fix_last - x_last): the track's error common to both
+    // cancels; what it gained between them is the growth of its covariance.
+    const Vec3 d = f.innovation - last.innovation;
+    Mat3 growth = last.track_covariance - f.track_covariance;
+    const Eigen::SelfAdjointEigenSolver<Mat3> eig(growth);
+    growth = eig.eigenvectors() * eig.eigenvalues().cwiseMax(0.0).asDiagonal() * eig.eigenvectors().transpose();
+    const Mat3 S = f.fix_covariance + last.fix_covariance + growth;
+    if (!(d.dot(S.ldlt().solve(d)) <= o_.streak_agreement_chi2)) return false;
+  }
+  return true;
 }
 
 void Tracker::StartTrack(const Pose& pose, const Mat4& cov_rad, double scale, double scale_var) {
@@ -201,7 +231,7 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
   CheckLoss();
 }
 
-FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg) {
+FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Eigen::Vector2d* gps_en) {
   const Mat4 R = CovDegToRad(cov_deg);
   if (!PositiveDefinite(R) || !pose.position.allFinite() || !pose.world_from_cam.allFinite()) {
     last_fix_chi2_ = 0;
@@ -211,6 +241,7 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg) {
   const double yaw = DegToRad(ypr.yaw_deg);
   last_fix_chi2_ = 0;
 
+  if (state_ != TrackState::kTracking && !InsideGpsGate(pose.position, R, gps_en)) return FixDecision::kRejected;
   if (state_ == TrackState::kWaiting) {
     if (have_scale_) {
       StartTrack(pose, R, scale_, scale_var_ * o_.reinit_scale_inflation * o_.reinit_scale_inflation);
@@ -247,7 +278,12 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg) {
     const double d2 = nu.dot(ldlt.solve(nu));
     last_fix_chi2_ = d2;
     if (!(d2 <= o_.gate_chi2)) {
-      if (++rejected_streak_ >= o_.max_rejected_streak) Lose();
+      RejectedFix& r = streak_[rejected_streak_ % kMaxStreak];
+      r.innovation = nu.head<3>();
+      r.fix_covariance = R.topLeftCorner<3, 3>();
+      r.track_covariance = P_.topLeftCorner<3, 3>();
+      ++rejected_streak_;
+      if (StreakAgrees()) Lose();
       return FixDecision::kRejected;
     }
     const Eigen::Matrix<double, 6, 4> K = P_.leftCols<4>() * ldlt.solve(Mat4::Identity());

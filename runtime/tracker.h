@@ -27,9 +27,17 @@
 // of runtime/localizer.h): accepted only inside the predicted 3-sigma gate
 // (Mahalanobis distance, chi-square 4 dof at 99.73%: 16.25), or when the
 // track is lost (then it re-initialises). Loss: no accepted fix for
-// max_gap_s, max_rejected_streak rejected fixes in a row, or a position
-// sigma above max_position_sigma_m; the scale is remembered (inflated), so a
-// single fix re-initialises a lost track.
+// max_gap_s, a position sigma above max_position_sigma_m, or
+// max_rejected_streak rejected fixes in a row that agree with each other
+// (their positions minus the track's differ by no more than the two fixes'
+// covariances and the track's growth between them allow): then the track,
+// not the fixes, is wrong. Rejected fixes that disagree with each other are
+// look-alikes (a repetitive facade of another building, matched to the
+// wrong place each time) and do not end a track that VO still carries. The
+// scale is remembered (inflated), so a single fix re-initialises a lost
+// track. A fix that starts or re-starts a track must also lie inside the GPS
+// gate when the frame has a GPS fix (gps_sigma_m per horizontal axis): a lost
+// track is where a confident wrong fix does most harm.
 //
 // Fixed-size Eigen only: no heap allocation at all.
 #pragma once
@@ -48,7 +56,13 @@ using Vec6 = Eigen::Matrix<double, 6, 1>;
 struct TrackerOptions {
   double gate_chi2 = 16.25;          // 4 dof, 3 sigma (99.73%)
   double mag_gate_chi2 = 9.0;        // 1 dof, 3 sigma
-  int max_rejected_streak = 4;       // this many rejected fixes in a row: lost
+  int max_rejected_streak = 4;       // this many agreeing rejected fixes in a row: lost (<= kMaxStreak)
+  double streak_agreement_chi2 = 14.16;  // 3 dof, 3 sigma: rejected fixes "agree"
+  // GPS gate for fixes that start a track: horizontal sigma of the GPS fix
+  // per axis (its slowly varying urban bias, not the white noise), and the
+  // chi-square gate (2 dof, 99.73%); gps_sigma_m = 0: not used.
+  double gps_sigma_m = 4.0;
+  double gps_gate_chi2 = 11.83;
   double max_gap_s = 30.0;           // no accepted fix for this long: lost
   double max_position_sigma_m = 10.0;  // largest 1-sigma axis above this: lost
   // Initialisation: two fixes at least this far apart, whose displacement
@@ -103,13 +117,17 @@ const char* ToString(FixDecision decision);
 
 class Tracker {
  public:
+  static constexpr int kMaxStreak = 16;
+
   Tracker(const TrackerOptions& options, const Mat3& body_from_cam);
 
   // Advances to t_s with the VO between the previous frame and this one.
   void Predict(double t_s, const VoIncrement& vo);
   // A global fix at the current time (call after Predict of its frame).
   // enu_yaw_covariance in m^2, m*deg, deg^2 (DATASET.md poses.csv).
-  FixDecision UpdateFix(const Pose& world_from_cam, const Mat4& enu_yaw_covariance);
+  // gps_en (nullable): the frame's GPS fix (E, N), for the start gate.
+  FixDecision UpdateFix(const Pose& world_from_cam, const Mat4& enu_yaw_covariance,
+                        const Eigen::Vector2d* gps_en = nullptr);
   // Magnetometer body yaw in degrees; false if not tracking or gated out.
   bool UpdateMagnetometer(double mag_yaw_deg);
   // Forgets the track (keeps the scale memory).
@@ -133,6 +151,9 @@ class Tracker {
  private:
   void StartTrack(const Pose& world_from_cam, const Mat4& cov_rad, double scale, double scale_var);
   void CheckLoss();
+  bool InsideGpsGate(const Vec3& position, const Mat4& cov_rad, const Eigen::Vector2d* gps_en) const;
+  // True when the last max_rejected_streak rejected fixes agree with each other.
+  bool StreakAgrees() const;
 
   TrackerOptions o_;
   Mat3 body_from_cam_;
@@ -145,6 +166,14 @@ class Tracker {
   double last_fix_t_s_ = 0;
   int rejected_streak_ = 0;
   double last_fix_chi2_ = 0;
+  // The rejected fixes of the current streak (a ring of the last kMaxStreak):
+  // innovation (fix minus track), the fix's covariance and the track's.
+  struct RejectedFix {
+    Vec3 innovation = Vec3::Zero();
+    Mat3 fix_covariance = Mat3::Zero();
+    Mat3 track_covariance = Mat3::Zero();
+  };
+  RejectedFix streak_[kMaxStreak];
   Vec3 velocity_m_per_s_ = Vec3::Zero();  // from the last VO steps, for frames without VO
   double yaw_rate_rad_per_s_ = 0;
   // Scale memory across losses.

@@ -628,6 +628,64 @@ TEST(Tracker, RejectedStreakLosesTheTrackAndReinitialises) {
   EXPECT_LT((tr.position() - fix.position).norm(), 1e-9);
 }
 
+// Look-alike facades: confident wrong fixes, each somewhere else (another
+// building's copy of the facade). They disagree with each other, so they do
+// not end a track that VO carries, however many in a row; a right fix is
+// accepted afterwards.
+TEST(Tracker, ScatteredWrongFixesDoNotEndTheTrack) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  const Flight f = MakeFlight(rng, 200);
+  Tracker tr(o, BodyFromCamDefault());
+  RunUntil(rng, f, 80, o, &tr);
+  ASSERT_TRUE(tr.tracking());
+  Mat4 cov;
+  size_t k = 80;
+  for (int i = 0; i < 3 * o.max_rejected_streak; ++i, ++k) {
+    tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+    Pose fix = NoisyFix(rng, f.truth[k], &cov);
+    const double angle = RandomUniform(rng, 0, 2 * kPi);
+    const double distance = RandomUniform(rng, 8, 20);
+    fix.position += Vec3(distance * std::cos(angle), distance * std::sin(angle), 0);
+    EXPECT_EQ(tr.UpdateFix(fix, cov), FixDecision::kRejected) << i;
+    ASSERT_TRUE(tr.tracking()) << "lost after " << i + 1 << " scattered wrong fixes";
+  }
+  tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+  EXPECT_EQ(tr.UpdateFix(NoisyFix(rng, f.truth[k], &cov), cov), FixDecision::kAccepted);
+  EXPECT_LT((tr.position() - f.truth[k].position).norm(), 1.5);
+}
+
+// A fix that would start a track must agree with the frame's GPS fix: 20 m
+// from it (4 m sigma) it is refused, 3 m from it accepted; without GPS, or
+// with gps_sigma_m = 0, it starts the track.
+TEST(Tracker, StartingFixesMustAgreeWithGps) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  const Flight f = MakeFlight(rng, 60);
+  Mat4 cov;
+  for (const bool gps_used : {true, false}) {
+    TrackerOptions oo = o;
+    if (!gps_used) oo.gps_sigma_m = 0;
+    Tracker tr(oo, BodyFromCamDefault());
+    tr.Predict(f.t[0], VoIncrement{});
+    const Pose fix = NoisyFix(rng, f.truth[0], &cov);
+    const Eigen::Vector2d far_gps = fix.position.head<2>() + Eigen::Vector2d(12, -16);
+    const Eigen::Vector2d near_gps = fix.position.head<2>() + Eigen::Vector2d(3, 0);
+    EXPECT_EQ(tr.UpdateFix(fix, cov, &far_gps), gps_used ? FixDecision::kRejected : FixDecision::kPending);
+    EXPECT_EQ(tr.state(), gps_used ? TrackState::kWaiting : TrackState::kInitialising);
+    Tracker fresh(oo, BodyFromCamDefault());
+    fresh.Predict(f.t[0], VoIncrement{});
+    EXPECT_EQ(fresh.UpdateFix(fix, cov, &near_gps), FixDecision::kPending);
+    Tracker no_gps(oo, BodyFromCamDefault());
+    no_gps.Predict(f.t[0], VoIncrement{});
+    EXPECT_EQ(no_gps.UpdateFix(fix, cov, nullptr), FixDecision::kPending);
+  }
+}
+
 TEST(Tracker, InitialisesTheScaleFromTwoFixes) {
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);

@@ -25,10 +25,11 @@ const char* kUsage =
     "  --no-refine            keep the geotag poses (no refinement against the model)\n"
     "  --max-features N       per cutout, default 2000\n"
     "  --features orb|akaze   descriptor (the tile tells the runtime), default orb\n"
-    "  --contrast-clip X      CLAHE clip limit before detection, 0 off, default 2\n"
+    "  --contrast-clip X      CLAHE clip limit before detection, 0 off, default 40\n"
     "  --presmooth SIGMA      Gaussian blur before detection, px, 0 off, default 1\n"
     "  --no-upright           ORB oriented by the intensity centroid (default: upright)\n"
-    "  --plain-features       no CLAHE, no presmoothing, not upright (tiles before tile 3)\n"
+    "  --local-norm SIGMA     local contrast normalisation (Gaussian sigma, px), 0 off, default 8\n"
+    "  --plain-features       no CLAHE, no local normalisation, no presmoothing, not upright\n"
     "  --no-air-views         no views re-projected to drone viewpoints (builder/air_views.h)\n"
     "  --air-heights LIST     air view heights above the panorama, metres, default 3.5,8.5\n"
     "  --air-yaws LIST        air view yaws, degrees, default 0,60,90,120,180,240,270,300\n"
@@ -136,11 +137,16 @@ int main(int argc, char** argv) {
       double x = 0;
       if (!value(&v) || !ParseDouble(v, &x)) return Usage("--presmooth needs pixels");
       options.features.features.presmooth_sigma_px = static_cast<float>(x);
+    } else if (a == "--local-norm") {
+      double x = 0;
+      if (!value(&v) || !ParseDouble(v, &x)) return Usage("--local-norm needs pixels");
+      options.features.features.local_norm_sigma_px = static_cast<float>(x);
     } else if (a == "--no-upright") {
       options.features.features.upright = false;
     } else if (a == "--plain-features") {
       options.features.features.contrast_clip = 0;
       options.features.features.presmooth_sigma_px = 0;
+      options.features.features.local_norm_sigma_px = 0;
       options.features.features.upright = false;
     } else if (a == "--quiet") {
       options.progress = false;

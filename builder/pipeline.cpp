@@ -281,6 +281,7 @@ std::string FeatureOptionsText(const DatabaseFeatureOptions& o) {
     << " fast=" << f.fast_threshold << " edge=" << f.edge_threshold_px << " akaze=" << f.akaze_threshold
     << " clahe=" << FormatDouble(f.contrast_clip) << "/" << f.contrast_tile_px
     << " presmooth=" << FormatDouble(f.presmooth_sigma_px) << " upright=" << f.upright
+    << " local_norm=" << FormatDouble(f.local_norm_sigma_px) << "/" << FormatDouble(f.local_norm_floor)
     << " original=" << o.views.include_original << " tilts=";
   for (double x : o.views.tilts) t << FormatDouble(x) << ",";
   t << " lon_step=" << o.views.longitude_step_deg << " per_view=" << o.views.max_keypoints_per_view
@@ -806,6 +807,8 @@ BuildReport RunBuild(const BuildOptions& options) {
   content.feature_preprocessing.contrast_clip = options.features.features.contrast_clip;
   content.feature_preprocessing.contrast_tile_px = static_cast<uint32_t>(options.features.features.contrast_tile_px);
   content.feature_preprocessing.presmooth_sigma_px = options.features.features.presmooth_sigma_px;
+  content.feature_preprocessing.local_norm_sigma_px = options.features.features.local_norm_sigma_px;
+  content.feature_preprocessing.local_norm_floor = options.features.features.local_norm_floor;
   content.feature_preprocessing.upright = options.features.features.upright;
   content.descriptor_bytes = kDescriptorStrideBytes;
   std::vector<std::vector<CutoutFeatures>> features_of(panos.size());

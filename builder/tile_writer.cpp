@@ -169,9 +169,12 @@ void CheckTileContent(const TileContent& c, const std::string& path) {
   if (features > 0 && c.descriptor_bytes == 0) fail("descriptor_bytes is 0");
   {
     const TileFeaturePreprocessing& fp = c.feature_preprocessing;
-    if (!(fp.contrast_clip >= 0 && fp.contrast_clip <= 40) || fp.contrast_tile_px < 8 ||
-        !(fp.presmooth_sigma_px >= 0 && fp.presmooth_sigma_px <= 5))
-      fail("feature preprocessing out of range (contrast_clip [0, 40], contrast_tile_px >= 8, presmooth [0, 5])");
+    if (!(fp.contrast_clip >= 0 && fp.contrast_clip <= 256) || fp.contrast_tile_px < 8 ||
+        !(fp.presmooth_sigma_px >= 0 && fp.presmooth_sigma_px <= 5) ||
+        !(fp.local_norm_sigma_px >= 0 && fp.local_norm_sigma_px <= 100) ||
+        !(fp.local_norm_floor >= 0.5f && fp.local_norm_floor <= 128))
+      fail("feature preprocessing out of range (contrast_clip [0, 256], contrast_tile_px >= 8, presmooth [0, 5], "
+           "local_norm_sigma_px [0, 100], local_norm_floor [0.5, 128])");
   }
   if (c.descriptors.size() != features * uint64_t{c.descriptor_bytes})
     fail(std::to_string(c.descriptors.size()) + " descriptor bytes for " + std::to_string(features) + " x " +
@@ -269,7 +272,8 @@ void WriteTile(const std::string& path, const TileContent& c, const TileWriteOpt
 
   const TileFeaturePreprocessing& fp = c.feature_preprocessing;
   const auto preprocessing = fb::CreateFeaturePreprocessing(fbb, fp.contrast_clip, fp.contrast_tile_px,
-                                                            fp.presmooth_sigma_px, fp.upright);
+                                                            fp.presmooth_sigma_px, fp.upright,
+                                                            fp.local_norm_sigma_px, fp.local_norm_floor);
 
   const fb::Vec3d origin(c.origin.x(), c.origin.y(), c.origin.z());
   const auto root = fb::CreateTile(fbb, fb::SchemaVersion::Current, fbb.CreateString(c.crs), &origin, panoramas,

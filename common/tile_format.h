@@ -103,6 +103,8 @@ struct TileFeaturePreprocessing {
   uint32_t contrast_tile_px = 64;
   float presmooth_sigma_px = 0;
   bool upright = false;
+  float local_norm_sigma_px = 0;
+  float local_norm_floor = 8;
 };
 struct TilePosting {
   uint32_t cutout = 0;

@@ -212,9 +212,13 @@ void TileReader::VerifyContent() {
     feature_preprocessing_.contrast_tile_px = fp->contrast_tile_px();
     feature_preprocessing_.presmooth_sigma_px = fp->presmooth_sigma_px();
     feature_preprocessing_.upright = fp->upright();
-    if (!(feature_preprocessing_.contrast_clip >= 0 && feature_preprocessing_.contrast_clip <= 40) ||
-        feature_preprocessing_.contrast_tile_px < 8 ||
-        !(feature_preprocessing_.presmooth_sigma_px >= 0 && feature_preprocessing_.presmooth_sigma_px <= 5))
+    feature_preprocessing_.local_norm_sigma_px = fp->local_norm_sigma_px();
+    feature_preprocessing_.local_norm_floor = fp->local_norm_floor();
+    const TileFeaturePreprocessing& p = feature_preprocessing_;
+    if (!(p.contrast_clip >= 0 && p.contrast_clip <= 256) || p.contrast_tile_px < 8 ||
+        !(p.presmooth_sigma_px >= 0 && p.presmooth_sigma_px <= 5) ||
+        !(p.local_norm_sigma_px >= 0 && p.local_norm_sigma_px <= 100) ||
+        !(p.local_norm_floor >= 0.5f && p.local_norm_floor <= 128))
       fail("feature preprocessing out of range");
   }
   const size_t features = keypoints_.size();

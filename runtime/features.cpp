@@ -34,18 +34,22 @@ std::string FeatureOptions::Check() const {
   if (fast_threshold < 1 || fast_threshold > 255) return "fast_threshold must be in [1, 255]";
   if (edge_threshold_px < 3) return "edge_threshold_px must be >= 3";
   if (!(akaze_threshold > 0.0f)) return "akaze_threshold must be > 0";
-  if (!(contrast_clip >= 0.0f && contrast_clip <= 40.0f)) return "contrast_clip must be in [0, 40]";
+  if (!(contrast_clip >= 0.0f && contrast_clip <= 256.0f)) return "contrast_clip must be in [0, 256]";
   if (contrast_tile_px < 8) return "contrast_tile_px must be >= 8";
   if (!(presmooth_sigma_px >= 0.0f && presmooth_sigma_px <= 5.0f)) return "presmooth_sigma_px must be in [0, 5]";
+  if (!(local_norm_sigma_px >= 0.0f && local_norm_sigma_px <= 100.0f)) return "local_norm_sigma_px must be in [0, 100]";
+  if (!(local_norm_floor >= 0.5f && local_norm_floor <= 128.0f)) return "local_norm_floor must be in [0.5, 128]";
   if (upright && type != FeatureType::kOrb) return "upright is implemented for ORB only";
   return "";
 }
 
 FeatureOptions DefaultTileFeatureOptions() {
   FeatureOptions o;
-  o.contrast_clip = 2.0f;
+  o.contrast_clip = 40.0f;
   o.contrast_tile_px = 64;
   o.presmooth_sigma_px = 1.0f;
+  o.local_norm_sigma_px = 8.0f;
+  o.local_norm_floor = 8.0f;
   o.upright = true;
   return o;
 }
@@ -108,6 +112,23 @@ void FeatureExtractor::Detect(const cv::Mat& image, const cv::Mat& mask,
     clahe_->setTilesGridSize(cv::Size(tiles_x, tiles_y));
     clahe_->apply(*gray, normalized_);
     gray = &normalized_;
+  }
+  if (options_.local_norm_sigma_px > 0) {
+    const double s = options_.local_norm_sigma_px;
+    gray->convertTo(ln_float_, CV_32F);
+    cv::GaussianBlur(ln_float_, ln_mean_, cv::Size(), s, s, cv::BORDER_REFLECT);
+    cv::multiply(ln_float_, ln_float_, ln_sq_);
+    cv::GaussianBlur(ln_sq_, ln_sq_mean_, cv::Size(), s, s, cv::BORDER_REFLECT);
+    // std = sqrt(max(E[x^2] - E[x]^2, 0)); out = 128 + 32 (x - mean) / (std + floor)
+    cv::multiply(ln_mean_, ln_mean_, ln_sq_);
+    cv::subtract(ln_sq_mean_, ln_sq_, ln_sq_mean_);
+    cv::max(ln_sq_mean_, 0.0, ln_sq_mean_);
+    cv::sqrt(ln_sq_mean_, ln_sq_mean_);
+    ln_sq_mean_ += options_.local_norm_floor;
+    cv::subtract(ln_float_, ln_mean_, ln_float_);
+    cv::divide(ln_float_, ln_sq_mean_, ln_float_, 32.0);
+    ln_float_.convertTo(ln_out_, CV_8U, 1.0, 128.0);
+    gray = &ln_out_;
   }
   if (options_.presmooth_sigma_px > 0) {
     cv::GaussianBlur(*gray, smoothed_, cv::Size(), options_.presmooth_sigma_px, options_.presmooth_sigma_px,

@@ -53,7 +53,9 @@ struct FeatureOptions {
   // Why: the frame and the database view differ by sun, season, exposure and
   // sensor noise. Measured on 30 frames of the small world against a view
   // rendered at the true pose (docs/matcher.md), correct ratio-test matches
-  // per frame: plain ORB 12.9, +CLAHE 29.6, +upright 53.0, +blur 62.1.
+  // per frame: plain ORB 12.9, +CLAHE 29.6, +upright 53.0, +blur 62.1; and
+  // with local normalisation and a high CLAHE clip the small flight's
+  // global recall@(5 m, 10 deg) doubled again (26% -> 59.5%).
   float contrast_clip = 0;      // CLAHE clip limit (0: off)
   int contrast_tile_px = 64;    // CLAHE tile edge in pixels (the grid follows the image size)
   float presmooth_sigma_px = 0; // Gaussian blur before detection (0: off); evens out noise and resampling blur
@@ -62,14 +64,20 @@ struct FeatureOptions {
   // with small roll and every database view is rendered upright, so the
   // centroid angle only adds noise (and confuses rotated look-alikes).
   bool upright = false;
+  // Local contrast normalisation after CLAHE: (I - mean) / (std + floor)
+  // over a Gaussian window, remapped to 8 bits. Removes the local gain and
+  // offset a change of light puts on a surface. 0: off.
+  float local_norm_sigma_px = 0;
+  float local_norm_floor = 8;   // grey levels: keeps flat, noisy regions flat
 
   // Empty if valid, else the reason.
   std::string Check() const;
 };
 
 // What mavloc-build describes tiles with unless told otherwise (and
-// mavloc-match, to show the same matcher): ORB with CLAHE (clip 2), a
-// 1 px presmoothing and upright descriptors.
+// mavloc-match, to show the same matcher): ORB with CLAHE (clip 40, 64 px
+// tiles), local contrast normalisation (sigma 8 px, floor 8), a 1 px
+// presmoothing and upright descriptors (docs/matcher.md has the search).
 FeatureOptions DefaultTileFeatureOptions();
 
 // A keypoint in image pixels (OpenCV convention, top-left pixel centre at 0,0).
@@ -140,6 +148,7 @@ class FeatureExtractor {
   cv::Ptr<cv::Feature2D> detector_;
   cv::Ptr<cv::CLAHE> clahe_;
   cv::Mat gray_, normalized_, smoothed_;
+  cv::Mat ln_float_, ln_mean_, ln_sq_, ln_sq_mean_, ln_out_;
   std::vector<cv::KeyPoint> cv_keypoints_;
   cv::Mat cv_descriptors_;
 };

@@ -72,6 +72,8 @@ FeatureOptions QueryFeatureOptionsForTile(const TileReader& tile) {
   fo.contrast_clip = p.contrast_clip;
   fo.contrast_tile_px = static_cast<int>(p.contrast_tile_px);
   fo.presmooth_sigma_px = p.presmooth_sigma_px;
+  fo.local_norm_sigma_px = p.local_norm_sigma_px;
+  fo.local_norm_floor = p.local_norm_floor;
   fo.upright = p.upright;
   const std::string why = fo.Check();
   if (!why.empty()) throw InputError(tile.path(), "feature preprocessing the runtime cannot do: " + why);

@@ -84,17 +84,20 @@ TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
   EXPECT_EQ(m.missing_rows, 0);
   EXPECT_EQ(m.rows, m.frames);
   // Today's level (see the header), a guard against regressions: at least
-  // seven of the 30 frames within (0.5 m, 5 deg) (recall[1]) and within
-  // (5 m, 10 deg) (recall[3]). Measured with the tile 3 features (CLAHE,
-  // presmoothing, upright ORB): 11 of 30 (36.7%) in both, 13 ok, gross errors
-  // 15%; with plain ORB (sessions 1-2) 4 of 30, 6 ok, gross errors 33%.
-  EXPECT_GE(m.recall[1], 7.0 / 30 - 1e-9);
-  EXPECT_GE(m.recall[3], 7.0 / 30 - 1e-9);
-  EXPECT_GE(m.ok, 8);
+  // 17 of the 30 frames within (0.5 m, 5 deg) (recall[1]) and 19 within
+  // (5 m, 10 deg) (recall[3]), at most 2 gross errors. Measured with the
+  // session-4 features (CLAHE 40, local normalisation, presmoothing, upright
+  // ORB): 21 and 23 of 30 (70.0%, 76.7%), 24 ok, 1 gross error (4.2%);
+  // session 3 (CLAHE 2, upright): 11 and 11, 13 ok, gross 15%; plain ORB
+  // (sessions 1-2): 4 and 4, 6 ok, gross 33%.
+  EXPECT_GE(m.recall[1], 17.0 / 30 - 1e-9);
+  EXPECT_GE(m.recall[3], 19.0 / 30 - 1e-9);
+  EXPECT_GE(m.ok, 19);
+  EXPECT_LE(m.gross_error_rate * m.ok, 2.0 + 1e-9);
   // With the tile's model error in the covariance (profile
-  // model_position_sigma_m): measured 84.6% of the ok fixes inside their 95%
-  // ellipsoid, i.e. every fix but the two gross errors (without it: 23%).
-  EXPECT_GE(m.covariance_consistency, 0.6);
+  // model_position_sigma_m): measured 87.5% of the ok fixes inside their 95%
+  // ellipsoid (without it, on the session-3 tile: 23%).
+  EXPECT_GE(m.covariance_consistency, 0.7);
 }
 
 }  // namespace

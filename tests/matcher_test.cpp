@@ -291,24 +291,29 @@ TEST(MatcherRealData, HerzJesusObliqueVsHeadOn) {
   std::printf("SIFT+ratio: %zu (%d correct)\n", sift.a.size(), sift_correct);
   EXPECT_LT(sift_correct, 10);
   EXPECT_LT(static_cast<double>(sift_correct), 0.2 * static_cast<double>(sift.a.size()));
-  // The tile default (CLAHE, presmoothing, upright; chosen for the drone
-  // flight, docs/matcher.md) and plain ORB. Measured: default 15 verified,
-  // 11 correct; plain 34 verified, 21 correct; SIFT 77 with 2 correct (3%).
-  // CLAHE costs matches on this same-light pair: it amplifies the texture of
-  // the stone that the other view sees differently; it pays off under the
-  // lighting change of the flight. Bounds leave room for OpenCV version
-  // differences; the correct-within-3-px count is also limited by the
-  // facade's relief (pilasters, recessed windows are off the plane and count
-  // as wrong).
+  // Plain ORB (the two photographs were taken minutes apart, in the same
+  // light) and upright ORB with presmoothing. Measured: plain 34 verified,
+  // 21 correct; upright 35 verified, 23 correct; SIFT 77 with 2 correct (3%).
+  // The tile default's contrast normalisation (CLAHE 40, local norm 8),
+  // chosen for the lighting change between panorama and flight, verifies
+  // none here (131 raw, 4 correct): it amplifies stone texture that the
+  // other view sees differently. That trade-off is in docs/matcher.md.
+  // Bounds leave room for OpenCV version differences; the correct-within-3-px
+  // count is also limited by the facade's relief (pilasters, recessed
+  // windows are off the plane and count as wrong).
   for (const bool plain : {false, true}) {
-    SCOPED_TRACE(plain ? "plain ORB" : "tile default features");
-    const PairMatchOptions options = plain ? RotationInvariantOptions() : PairMatchOptions{};
+    SCOPED_TRACE(plain ? "plain ORB" : "upright ORB, presmoothed");
+    PairMatchOptions options = RotationInvariantOptions();
+    if (!plain) {
+      options.features.upright = true;
+      options.features.presmooth_sigma_px = 1;
+    }
     const PairMatchResult r = MatchImagePair(hj.image[0], hj.image[7], options);
     const int ours_correct = CountCorrect(r.verified, a_from_b);
     const int raw_correct = CountCorrect(r.raw, a_from_b);
-    std::printf("%s: %zu raw (%d correct), %zu verified (%d correct)\n", plain ? "plain" : "default", r.raw.size(),
+    std::printf("%s: %zu raw (%d correct), %zu verified (%d correct)\n", plain ? "plain" : "upright", r.raw.size(),
                 raw_correct, r.verified.size(), ours_correct);
-    EXPECT_GE(ours_correct, plain ? 15 : 7);
+    EXPECT_GE(ours_correct, 15);
     EXPECT_GE(static_cast<double>(ours_correct), 0.6 * static_cast<double>(r.verified.size()));
     EXPECT_GT(ours_correct, 2 * sift_correct);
   }
@@ -316,9 +321,8 @@ TEST(MatcherRealData, HerzJesusObliqueVsHeadOn) {
 
 // The head-on facade 0007 warped to a virtual camera that orbits the facade
 // point on its axis by 62 deg (known homography of the fitted plane): a view
-// at ~67 deg to the facade normal.
-TEST(MatcherRealData, HerzJesusSyntheticOblique) {
-  const HerzJesus& hj = HerzJesus::Get();
+// at ~67 deg to the facade normal. Returns a_from_b (0007 -> virtual view).
+Eigen::Matrix3d SyntheticObliqueHomography(const HerzJesus& hj, double* angle_deg) {
   const TrueCamera& cb = hj.camera[7];
   Eigen::Vector3d nb = cb.world_from_cam.transpose() * hj.plane_n;
   double db = hj.plane_d - hj.plane_n.dot(cb.centre);
@@ -328,19 +332,33 @@ TEST(MatcherRealData, HerzJesusSyntheticOblique) {
   Eigen::Matrix3d b_from_virtual;
   b_from_virtual << std::cos(a), 0, std::sin(a), 0, 1, 0, -std::sin(a), 0, std::cos(a);
   const Eigen::Vector3d centre = p0 - b_from_virtual * p0;
-  const Eigen::Matrix3d a_from_b =
-      cb.K * b_from_virtual.transpose() * (Eigen::Matrix3d::Identity() - centre * nb.transpose() / db) * cb.K.inverse();
-  const double angle = std::acos(std::abs(b_from_virtual.col(2).dot(nb))) * 180.0 / 3.14159265358979;
+  *angle_deg = std::acos(std::abs(b_from_virtual.col(2).dot(nb))) * 180.0 / 3.14159265358979;
+  return cb.K * b_from_virtual.transpose() * (Eigen::Matrix3d::Identity() - centre * nb.transpose() / db) *
+         cb.K.inverse();
+}
+
+cv::Mat SyntheticObliqueHerzJesus() {
+  const HerzJesus& hj = HerzJesus::Get();
+  double angle = 0;
+  cv::Mat query;
+  cv::warpPerspective(hj.image[7], query, ToCv(SyntheticObliqueHomography(hj, &angle)), hj.image[7].size(),
+                      cv::INTER_AREA);
+  return query;
+}
+
+TEST(MatcherRealData, HerzJesusSyntheticOblique) {
+  const HerzJesus& hj = HerzJesus::Get();
+  double angle = 0;
+  const Eigen::Matrix3d a_from_b = SyntheticObliqueHomography(hj, &angle);
   std::printf("virtual view at %.1f deg to the facade normal\n", angle);
   EXPECT_GT(angle, 60.0);
-  cv::Mat query;
-  cv::warpPerspective(hj.image[7], query, ToCv(a_from_b), hj.image[7].size(), cv::INTER_AREA);
+  const cv::Mat query = SyntheticObliqueHerzJesus();
 
   const SiftPairs sift = SiftRatioMatches(query, hj.image[7]);
   const int sift_correct = CountCorrect(sift, a_from_b);
   std::printf("SIFT+ratio: %zu (%d correct)\n", sift.a.size(), sift_correct);
   EXPECT_LT(static_cast<double>(sift_correct), 0.65 * static_cast<double>(sift.a.size()));
-  // Measured: tile default 62 verified, 62 correct (upright steering loses
+  // Measured: tile default 71 verified, 68 correct (upright steering loses
   // matches where the facade's horizontals converge at 62 deg); plain ORB 184
   // verified, 180 correct; SIFT 84 with 45 correct (54%).
   for (const bool plain : {false, true}) {
@@ -654,7 +672,8 @@ TEST(Matcher, NoHeapAllocationPerCall) {
 
 TEST(Matcher, DeterministicEndToEnd) {
   // Both feature settings: rotation-invariant on the rotated boat pair, the
-  // tile default (CLAHE, presmoothing, upright) on the Herz-Jesus facade.
+  // tile default (contrast normalisation, upright) on the Herz-Jesus facade
+  // seen at 62 deg.
   struct Case {
     cv::Mat query, db;
     PairMatchOptions options;
@@ -662,7 +681,7 @@ TEST(Matcher, DeterministicEndToEnd) {
   const HerzJesus& hj = HerzJesus::Get();
   const Case cases[] = {{ReadGray(kRealData + "oxford/boat/img3.pgm", 2), ReadGray(kRealData + "oxford/boat/img1.pgm", 2),
                          RotationInvariantOptions()},
-                        {hj.image[0], hj.image[7], PairMatchOptions{}}};
+                        {SyntheticObliqueHerzJesus(), hj.image[7], PairMatchOptions{}}};
   for (const Case& c : cases) {
     const PairMatchResult r1 = MatchImagePair(c.query, c.db, c.options);
     const PairMatchResult r2 = MatchImagePair(c.query, c.db, c.options);
@@ -807,6 +826,48 @@ TEST(Features, UprightDescriptorsFollowTheReferenceAxis) {
   fo = DefaultTileFeatureOptions();
   fo.contrast_clip = -1;
   EXPECT_FALSE(fo.Check().empty());
+}
+
+// A change of light as a smooth gain and offset over the image (a shadow
+// edge softened, the sun on one side): with local contrast normalisation the
+// same points are found and described alike, many more than without it.
+TEST(Features, LocalNormalisationUndoesASmoothChangeOfLight) {
+  const cv::Mat reference = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
+  ASSERT_FALSE(reference.empty());
+  cv::Mat relit(reference.size(), CV_8U);
+  for (int y = 0; y < reference.rows; ++y)
+    for (int x = 0; x < reference.cols; ++x) {
+      const double u = static_cast<double>(x) / reference.cols, v = static_cast<double>(y) / reference.rows;
+      const double gain = 0.35 + 0.65 * u;        // dark on the left
+      const double offset = 60.0 * v * (1.0 - u);  // hazy at the bottom left
+      relit.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(gain * reference.at<uint8_t>(y, x) + offset);
+    }
+  auto count_correct = [&](const FeatureOptions& fo) {
+    FeatureExtractor fx(fo);
+    std::vector<cv::KeyPoint> ka, kb;
+    cv::Mat da, db;
+    fx.Detect(reference, cv::Mat(), &ka, &da);
+    fx.Detect(relit, cv::Mat(), &kb, &db);
+    cv::BFMatcher bf(cv::NORM_HAMMING, true);
+    std::vector<cv::DMatch> m;
+    if (!da.empty() && !db.empty()) bf.match(db, da, m);
+    int correct = 0;
+    for (const cv::DMatch& d : m)
+      correct += cv::norm(kb[static_cast<size_t>(d.queryIdx)].pt - ka[static_cast<size_t>(d.trainIdx)].pt) < 2 ? 1 : 0;
+    return correct;
+  };
+  FeatureOptions base;
+  base.max_keypoints = 800;
+  base.upright = true;
+  FeatureOptions normalised = base;
+  normalised.local_norm_sigma_px = 8;
+  const int without = count_correct(base), with = count_correct(normalised);
+  std::printf("relit pair: %d correct matches without local normalisation, %d with\n", without, with);
+  // Measured: 509 without, 668 with (of 800 keypoints).
+  EXPECT_GT(with, 550);
+  EXPECT_GT(static_cast<double>(with), 1.2 * without);
+  normalised.local_norm_floor = 0;
+  EXPECT_FALSE(normalised.Check().empty());
 }
 
 // ---- the program ----------------------------------------------------------------

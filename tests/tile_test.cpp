@@ -65,6 +65,8 @@ TileContent RandomContent(uint64_t seed, const ContentSize& size = {}) {
     c.feature_preprocessing.contrast_tile_px = static_cast<uint32_t>(8 + rng.Index(500));
     c.feature_preprocessing.presmooth_sigma_px = static_cast<float>(rng.Uniform(0, 3));
     c.feature_preprocessing.upright = rng.Index(2) != 0;
+    c.feature_preprocessing.local_norm_sigma_px = static_cast<float>(rng.Uniform(0, 30));
+    c.feature_preprocessing.local_norm_floor = static_cast<float>(rng.Uniform(0.5, 20));
   }
   for (int p = 0; p < size.panoramas; ++p) {
     TileContentPanorama pano;
@@ -167,6 +169,8 @@ void ExpectSameTile(const TileContent& c, const TileReader& t) {
   EXPECT_EQ(t.feature_preprocessing().contrast_tile_px, c.feature_preprocessing.contrast_tile_px);
   EXPECT_EQ(t.feature_preprocessing().presmooth_sigma_px, c.feature_preprocessing.presmooth_sigma_px);
   EXPECT_EQ(t.feature_preprocessing().upright, c.feature_preprocessing.upright);
+  EXPECT_EQ(t.feature_preprocessing().local_norm_sigma_px, c.feature_preprocessing.local_norm_sigma_px);
+  EXPECT_EQ(t.feature_preprocessing().local_norm_floor, c.feature_preprocessing.local_norm_floor);
   ASSERT_EQ(t.num_panoramas(), c.panoramas.size());
   for (size_t i = 0; i < c.panoramas.size(); ++i) {
     const TilePanoramaView p = t.panorama(i);

@@ -28,11 +28,12 @@ constexpr const char* kUsage =
     "  in green and rejected raw matches in red.\n"
     "  options:\n"
     "    --features orb|akaze   descriptor (default orb)\n"
-    "    --contrast-clip X      CLAHE clip limit before detection, 0 off (default 2, as tiles)\n"
+    "    --contrast-clip X      CLAHE clip limit before detection, 0 off (default 40, as tiles)\n"
     "    --presmooth SIGMA      Gaussian blur before detection, px, 0 off (default 1)\n"
     "    --no-upright           ORB oriented by the intensity centroid (default: upright,\n"
     "                           for gravity-aligned frames; use it for rotated pairs)\n"
-    "    --plain-features       no CLAHE, no presmoothing, not upright\n"
+    "    --local-norm SIGMA     local contrast normalisation, Gaussian sigma px, 0 off (default 8)\n"
+    "    --plain-features       no CLAHE, no local normalisation, no presmoothing, not upright\n"
     "    --keypoints N          query keypoint budget (default 1500)\n"
     "    --per-view N           keypoints per simulated view of B (default 600)\n"
     "    --tilts T1,T2,...      ASIFT tilts of B (default 1.41421356,2)\n"
@@ -136,9 +137,11 @@ int main(int argc, char** argv) {
       } else if (arg == "--contrast-clip") options.features.contrast_clip = static_cast<float>(ParseNumber(arg, value()));
       else if (arg == "--presmooth") options.features.presmooth_sigma_px = static_cast<float>(ParseNumber(arg, value()));
       else if (arg == "--no-upright") options.features.upright = false;
+      else if (arg == "--local-norm") options.features.local_norm_sigma_px = static_cast<float>(ParseNumber(arg, value()));
       else if (arg == "--plain-features") {
         options.features.contrast_clip = 0;
         options.features.presmooth_sigma_px = 0;
+        options.features.local_norm_sigma_px = 0;
         options.features.upright = false;
       } else if (arg == "--keypoints") options.features.max_keypoints = static_cast<int>(ParseNumber(arg, value()));
       else if (arg == "--per-view") options.views.max_keypoints_per_view = static_cast<int>(ParseNumber(arg, value()));

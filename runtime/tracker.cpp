@@ -144,6 +144,8 @@ void Tracker::StartTrack(const Pose& pose, const Mat4& cov_rad, double scale, do
   else x_(5) = bias_rad_;
   pitch_deg_ = ypr.pitch_deg;
   roll_deg_ = ypr.roll_deg;
+  tilt_var_ = cov_rad(3, 3);
+  tilt_distance_m_ = 0;
   P_.setZero();
   P_.topLeftCorner<4, 4>() = cov_rad;
   P_(4, 4) = scale_var;
@@ -196,6 +198,8 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
     const Vec3 g = W.transpose() * Vec3::UnitZ();
     const double vo_yaw = DegToRad(o_.vo_yaw_sigma_deg);
     Q(3, 3) += g.dot(vo.rotation_covariance * g) + vo_yaw * vo_yaw;
+    // Pitch and roll take the rotation noise about the two other axes.
+    tilt_var_ += 0.5 * (vo.rotation_covariance.trace() - g.dot(vo.rotation_covariance * g)) + vo_yaw * vo_yaw;
   } else {
     x_(3) = WrapRad(x_(3) + yaw_rate_rad_per_s_ * dt);
     const double r = DegToRad(o_.no_vo_yaw_rate_sigma_deg_per_s) * dt;
@@ -204,6 +208,11 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
   if (vo.translation_valid) {
     const Vec3 v = W * vo.cam2_in_cam1;  // world axes, VO units
     x_.head<3>() += s * v;
+    // A tilt error delta climbs by delta per metre flown: coherent over the
+    // distance D since the fix, so the height variance grows to D^2 tilt_var.
+    const double h = s * v.head<2>().norm();
+    Q(2, 2) += tilt_var_ * ((tilt_distance_m_ + h) * (tilt_distance_m_ + h) - tilt_distance_m_ * tilt_distance_m_);
+    tilt_distance_m_ += h;
     F.block<3, 1>(0, 3) = s * Vec3(v.y(), -v.x(), 0);
     F.block<3, 1>(0, 4) = v;
     Q.topLeftCorner<3, 3>() += s * s * (W * vo.cam2_in_cam1_covariance * W.transpose()) +
@@ -296,6 +305,8 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Eige
     // Pitch and roll are not filtered: the fix's are the best we have.
     pitch_deg_ = ypr.pitch_deg;
     roll_deg_ = ypr.roll_deg;
+    tilt_var_ = R(3, 3);
+    tilt_distance_m_ = 0;
     rejected_streak_ = 0;
     last_fix_t_s_ = t_s_;
     scale_ = x_(4);

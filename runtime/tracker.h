@@ -22,7 +22,11 @@
 // centre (VO units, camera frame), yaw += the VO rotation's yaw change.
 // Pitch and roll are not in the state (the paper takes them from the IMU;
 // frames.csv has none): they come from the last accepted fix, propagated by
-// the VO rotation.
+// the VO rotation. Their error tilts every VO step the same way, so the
+// height drifts in proportion to the horizontal distance flown since that
+// fix: the filter adds that (coherent) growth to the height variance, with
+// the tilt variance of the fix (its yaw variance as proxy) plus the VO
+// rotation noise since.
 // Update by a global fix (E, N, U, yaw with its 4x4 covariance, PoseRecord
 // of runtime/localizer.h): accepted only inside the predicted 3-sigma gate
 // (Mahalanobis distance, chi-square 4 dof at 99.73%: 16.25), or when the
@@ -141,6 +145,9 @@ class Tracker {
   double yaw_deg() const { return RadToDeg(x_(3)); }
   double scale() const { return x_(4); }
   double mag_bias_deg() const { return RadToDeg(x_(5)); }
+  // Variance of the propagated pitch/roll (rad^2) and the horizontal
+  // distance flown since they were last taken from a fix (m).
+  double tilt_variance() const { return tilt_var_; }
   // (E, N, U, yaw) covariance in m^2, m*deg, deg^2.
   Mat4 EnuYawCovariance() const;
   const Mat6& covariance() const { return P_; }
@@ -163,6 +170,8 @@ class Tracker {
   Vec6 x_ = Vec6::Zero();
   Mat6 P_ = Mat6::Identity();
   double pitch_deg_ = 0, roll_deg_ = 0;  // body attitude besides the filtered yaw
+  double tilt_var_ = 0;                  // their variance, rad^2
+  double tilt_distance_m_ = 0;           // horizontal distance since they came from a fix
   double last_fix_t_s_ = 0;
   int rejected_streak_ = 0;
   double last_fix_chi2_ = 0;

@@ -686,6 +686,48 @@ TEST(Tracker, StartingFixesMustAgreeWithGps) {
   }
 }
 
+// Pitch and roll come from the last fix: their error tilts every VO step the
+// same way, so the height variance grows with the square of the distance
+// flown since the fix. Two tracks that differ only in the fix's rotation
+// sigma (0.1 vs 2 deg) differ in height variance by (2^2 - 0.1^2) deg^2 x D^2
+// after D metres of level flight.
+TEST(Tracker, HeightVarianceGrowsWithTheDistanceFlownOnAPropagatedTilt) {
+  TrackerOptions o;
+  const double sigmas_deg[2] = {0.1, 2.0};
+  double height_var[2] = {0, 0};
+  const int steps = 20;
+  const double step_m = 1.0;
+  for (int t = 0; t < 2; ++t) {
+    Tracker tr(o, BodyFromCamDefault());
+    Pose start;
+    start.world_from_cam = Eigen::AngleAxisd(-kPi / 2, Vec3::UnitX()).toRotationMatrix();  // looking north, level
+    start.position = Vec3(100, 200, 10);
+    Mat4 cov = Mat4::Zero();
+    cov(0, 0) = cov(1, 1) = cov(2, 2) = 0.01;
+    cov(3, 3) = sigmas_deg[t] * sigmas_deg[t];
+    tr.Predict(0, VoIncrement{});
+    tr.UpdateFix(start, cov);
+    Pose second = start;
+    second.position += start.world_from_cam * Vec3(0, 0, 2.0);  // 2 m ahead: initialises
+    VoIncrement ahead;
+    ahead.rotation_valid = ahead.translation_valid = true;
+    ahead.cam2_in_cam1 = Vec3(0, 0, 2.0);
+    tr.Predict(1.5, ahead);
+    ASSERT_EQ(tr.UpdateFix(second, cov), FixDecision::kInitialised);
+    const double before = tr.covariance()(2, 2);
+    VoIncrement step;
+    step.rotation_valid = step.translation_valid = true;
+    step.cam2_in_cam1 = Vec3(0, 0, step_m / tr.scale());
+    for (int k = 0; k < steps; ++k) tr.Predict(2.0 + 0.5 * k, step);
+    height_var[t] = tr.covariance()(2, 2) - before;
+  }
+  const double distance = steps * step_m;
+  const double expected = (DegToRad(2.0) * DegToRad(2.0) - DegToRad(0.1) * DegToRad(0.1)) * distance * distance;
+  std::printf("height variance after %.0f m: %.4f vs %.4f m^2 (difference %.4f, expected %.4f)\n", distance,
+              height_var[0], height_var[1], height_var[1] - height_var[0], expected);
+  EXPECT_NEAR(height_var[1] - height_var[0], expected, 0.2 * expected);
+}
+
 TEST(Tracker, InitialisesTheScaleFromTwoFixes) {
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);

@@ -663,6 +663,12 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
       if (counted > 0 && 2 * behind > counted) status = PoseStatus::kImplausible;
     }
   }
+  if (status == PoseStatus::kOk && profile_.max_distance_to_gps_m > 0 && frame.gps_lat_deg && frame.gps_lon_deg) {
+    const Vec3 gps = geodesy_->WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, frame.gps_height_m.value_or(0.0));
+    if (gps.allFinite() &&
+        std::hypot(pose.position.x() - gps.x(), pose.position.y() - gps.y()) > profile_.max_distance_to_gps_m)
+      status = PoseStatus::kImplausible;
+  }
   if (status == PoseStatus::kOk && frame.agl_m) {
     const double ground_u = tile_.panorama(cutout.panorama).world_from_pano.position.z() -
                             profile_.pano_height_above_ground_m;

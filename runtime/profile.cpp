@@ -56,6 +56,7 @@ void VisitFields(P& p, F&& f) {
   f("model_position_sigma_m", p.model_position_sigma_m);
   f("model_yaw_sigma_deg", p.model_yaw_sigma_deg);
   f("max_distance_to_cutout_m", p.max_distance_to_cutout_m);
+  f("max_distance_to_gps_m", p.max_distance_to_gps_m);
   f("pano_height_above_ground_m", p.pano_height_above_ground_m);
   f("min_height_above_ground_m", p.min_height_above_ground_m);
   f("max_height_above_ground_m", p.max_height_above_ground_m);
@@ -195,6 +196,8 @@ std::string RuntimeProfile::Check() const {
     return Reason("model_position_sigma_m", "must be >= 0");
   if (!(model_yaw_sigma_deg >= 0) || !std::isfinite(model_yaw_sigma_deg))
     return Reason("model_yaw_sigma_deg", "must be >= 0");
+  if (!(max_distance_to_gps_m >= 0) || !std::isfinite(max_distance_to_gps_m))
+    return Reason("max_distance_to_gps_m", "must be >= 0 (0: not checked)");
   if (!(max_distance_to_cutout_m > 0)) return Reason("max_distance_to_cutout_m", "must be > 0");
   if (!std::isfinite(pano_height_above_ground_m)) return Reason("pano_height_above_ground_m", "must be finite");
   if (!std::isfinite(min_height_above_ground_m)) return Reason("min_height_above_ground_m", "must be finite");

@@ -83,7 +83,11 @@ struct RuntimeProfile {
   double model_yaw_sigma_deg = 0.1;
 
   // ---- plausibility -------------------------------------------------------------
-  double max_distance_to_cutout_m = 25.0;  // the seed: never farther from the matched cutout's camera
+  double max_distance_to_cutout_m = 25.0;
+  // A fix farther than this (horizontally) from the frame's GPS fix is
+  // implausible: outside the tile's coverage a look-alike is all the search
+  // can find. Urban GPS is off by up to ~15 m; 0: not checked.
+  double max_distance_to_gps_m = 40.0;  // the seed: never farther from the matched cutout's camera
   double pano_height_above_ground_m = 2.5; // street-level camera height: ground = pano U - this
   double min_height_above_ground_m = -1.0; // a fix lower than ground + this is under the ground
   double max_height_above_ground_m = 120.0;

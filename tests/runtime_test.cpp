@@ -696,6 +696,23 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
   f.mag_yaw_deg = 5.0;
   localizer.Solve(f, &record, &times);
   EXPECT_EQ(record.status, PoseStatus::kOk) << ToString(record.status);
+
+  // A fix farther from the frame's GPS fix than max_distance_to_gps_m is
+  // implausible (outside the tile, a look-alike is all there is to find);
+  // closer, it is kept.
+  RuntimeProfile gps_profile = TestProfile();
+  gps_profile.max_distance_to_gps_m = 20;
+  Localizer gps_checked(*tile, DroneCameraInfo(), gps_profile);
+  const Vec3 fix = record.world_from_cam.position;
+  for (const double offset_m : {25.0, 12.0}) {
+    const Vec3 gps = gps_checked.geodesy().Wgs84FromWorld(fix + Vec3(0, offset_m, 0));
+    f.gps_lat_deg = gps.x();
+    f.gps_lon_deg = gps.y();
+    gps_checked.ResetPrior();
+    gps_checked.Solve(f, &record, &times);
+    EXPECT_EQ(record.status, offset_m > 20 ? PoseStatus::kImplausible : PoseStatus::kOk)
+        << "GPS " << offset_m << " m away: " << ToString(record.status);
+  }
 }
 
 

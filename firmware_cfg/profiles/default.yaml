@@ -56,6 +56,7 @@ model_yaw_sigma_deg: 0.1
 
 # ---- plausibility ----
 max_distance_to_cutout_m: 25.0
+max_distance_to_gps_m: 40.0         # horizontal, from the frame's GPS fix; 0: not checked
 pano_height_above_ground_m: 2.5
 min_height_above_ground_m: -1.0
 max_height_above_ground_m: 120.0

@@ -80,6 +80,12 @@ FeatureOptions QueryFeatureOptionsForTile(const TileReader& tile) {
   return fo;
 }
 
+bool GpsFixInWorld(const Geodesy& geodesy, const PreparedFrame& frame, Vec3* world) {
+  if (!frame.gps_lat_deg || !frame.gps_lon_deg) return false;
+  *world = geodesy.WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, frame.gps_height_m.value_or(0.0));
+  return world->allFinite();
+}
+
 FrontEnd::FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, const FeatureOptions& tile_features)
     : camera_(camera), undistorted_(camera.camera.Undistorted()), budget_ms_(profile.budget_ms) {
   const std::string why = profile.Check();
@@ -398,22 +404,20 @@ int Localizer::SelectCandidates(const PreparedFrame& frame, Deadline deadline) {
     }
   }
   // 2. The frame's GPS fix.
-  if (frame.gps_lat_deg && frame.gps_lon_deg) {
-    const Vec3 w = geodesy_->WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, frame.gps_height_m.value_or(0.0));
-    if (w.allFinite()) {
-      const double heading = frame.mag_yaw_deg ? WrapDeg180(*frame.mag_yaw_deg + mount_yaw_offset_deg_)
-                                               : std::numeric_limits<double>::quiet_NaN();
-      // GPS heights are off by 10 m and more in urban canyons: the sonar's
-      // height above ground, if any, ranks the candidates instead.
-      const double agl = frame.agl_m.value_or(kUnknown);
-      int n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, heading, kUnknown, agl);
-      // A wrong magnetometer must not leave the frame without candidates.
-      if (n == 0 && std::isfinite(heading))
-        n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, kUnknown, kUnknown, agl);
-      if (n > 0) {
-        info_.prior = PriorKind::kGps;
-        return n;
-      }
+  if (has_gps_world_) {
+    const Vec3& w = gps_world_;
+    const double heading = frame.mag_yaw_deg ? WrapDeg180(*frame.mag_yaw_deg + mount_yaw_offset_deg_)
+                                             : std::numeric_limits<double>::quiet_NaN();
+    // GPS heights are off by 10 m and more in urban canyons: the sonar's
+    // height above ground, if any, ranks the candidates instead.
+    const double agl = frame.agl_m.value_or(kUnknown);
+    int n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, heading, kUnknown, agl);
+    // A wrong magnetometer must not leave the frame without candidates.
+    if (n == 0 && std::isfinite(heading))
+      n = CandidatesNear(w.x(), w.y(), profile_.candidate_radius_m, kUnknown, kUnknown, agl);
+    if (n > 0) {
+      info_.prior = PriorKind::kGps;
+      return n;
     }
   }
   // 3. No prior: the whole tile through the global index.
@@ -424,6 +428,7 @@ int Localizer::SelectCandidates(const PreparedFrame& frame, Deadline deadline) {
 
 void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* times) {
   info_ = SolveInfo{};
+  has_gps_world_ = GpsFixInWorld(*geodesy_, frame, &gps_world_);
   out->frame_id = frame.frame_id;
   out->t_s = frame.t_s;
   out->status = PoseStatus::kNoMatch;
@@ -663,12 +668,9 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
       if (counted > 0 && 2 * behind > counted) status = PoseStatus::kImplausible;
     }
   }
-  if (status == PoseStatus::kOk && profile_.max_distance_to_gps_m > 0 && frame.gps_lat_deg && frame.gps_lon_deg) {
-    const Vec3 gps = geodesy_->WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, frame.gps_height_m.value_or(0.0));
-    if (gps.allFinite() &&
-        std::hypot(pose.position.x() - gps.x(), pose.position.y() - gps.y()) > profile_.max_distance_to_gps_m)
-      status = PoseStatus::kImplausible;
-  }
+  if (status == PoseStatus::kOk && profile_.max_distance_to_gps_m > 0 && has_gps_world_ &&
+      std::hypot(pose.position.x() - gps_world_.x(), pose.position.y() - gps_world_.y()) > profile_.max_distance_to_gps_m)
+    status = PoseStatus::kImplausible;
   if (status == PoseStatus::kOk && frame.agl_m) {
     const double ground_u = tile_.panorama(cutout.panorama).world_from_pano.position.z() -
                             profile_.pano_height_above_ground_m;

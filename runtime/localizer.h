@@ -74,6 +74,10 @@ FeatureType QueryFeatureTypeForTile(const TileReader& tile);
 // FrontEnd takes the keypoint budget and FAST threshold from the profile.
 FeatureOptions QueryFeatureOptionsForTile(const TileReader& tile);
 
+// The frame's GPS fix in world coordinates (E, N, U); false if the frame has
+// none or it does not convert. The height is GPS's own (often 10 m off).
+bool GpsFixInWorld(const Geodesy& geodesy, const PreparedFrame& frame, Vec3* world);
+
 class FrontEnd {
  public:
   // Throws InputError if the profile or camera is unusable.
@@ -171,6 +175,8 @@ class Localizer {
 
   // Prior.
   bool has_prior_ = false;
+  bool has_gps_world_ = false;          // this frame's GPS fix (candidates, plausibility)
+  Vec3 gps_world_ = Vec3::Zero();
   Vec3 prior_position_ = Vec3::Zero();  // absolute
   double prior_t_s_ = 0;
   double prior_heading_deg_ = 0;         // optical-axis yaw of the last pose

@@ -278,10 +278,9 @@ void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTi
   last_had_fix_ = record->status == PoseStatus::kOk && record->source == PoseSource::kGlobal && record->has_pose;
   last_decision_ = FixDecision::kPending;
   if (last_had_fix_) {
-    Eigen::Vector2d gps_en;
-    const bool have_gps = frame.gps_lat_deg && frame.gps_lon_deg;
-    if (have_gps)
-      gps_en = geodesy_.WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, frame.gps_height_m.value_or(0.0)).head<2>();
+    Vec3 gps;
+    const bool have_gps = GpsFixInWorld(geodesy_, frame, &gps);
+    const Eigen::Vector2d gps_en = gps.head<2>();
     last_decision_ = tracker_.UpdateFix(record->world_from_cam, record->covariance, have_gps ? &gps_en : nullptr);
   }
   if (frame.mag_yaw_deg) tracker_.UpdateMagnetometer(*frame.mag_yaw_deg);

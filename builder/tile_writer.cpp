@@ -167,15 +167,8 @@ void CheckTileContent(const TileContent& c, const std::string& path) {
       fail("cutout '" + k.id + "' features exceed the " + std::to_string(features) + " keypoints");
   }
   if (features > 0 && c.descriptor_bytes == 0) fail("descriptor_bytes is 0");
-  {
-    const TileFeaturePreprocessing& fp = c.feature_preprocessing;
-    if (!(fp.contrast_clip >= 0 && fp.contrast_clip <= 256) || fp.contrast_tile_px < 8 ||
-        !(fp.presmooth_sigma_px >= 0 && fp.presmooth_sigma_px <= 5) ||
-        !(fp.local_norm_sigma_px >= 0 && fp.local_norm_sigma_px <= 100) ||
-        !(fp.local_norm_floor >= 0.5f && fp.local_norm_floor <= 128))
-      fail("feature preprocessing out of range (contrast_clip [0, 256], contrast_tile_px >= 8, presmooth [0, 5], "
-           "local_norm_sigma_px [0, 100], local_norm_floor [0.5, 128])");
-  }
+  if (const std::string why = CheckFeaturePreprocessing(c.feature_preprocessing); !why.empty())
+    fail("feature preprocessing: " + why);
   if (c.descriptors.size() != features * uint64_t{c.descriptor_bytes})
     fail(std::to_string(c.descriptors.size()) + " descriptor bytes for " + std::to_string(features) + " x " +
          std::to_string(c.descriptor_bytes));

@@ -130,6 +130,15 @@ uint64_t TileHeaderChecksum(const TileHeader& header) {
   return Xxh64(&header, offsetof(TileHeader, header_checksum), 0);
 }
 
+std::string CheckFeaturePreprocessing(const TileFeaturePreprocessing& p) {
+  if (!(p.contrast_clip >= 0 && p.contrast_clip <= 256)) return "contrast_clip outside [0, 256]";
+  if (p.contrast_tile_px < 8) return "contrast_tile_px below 8";
+  if (!(p.presmooth_sigma_px >= 0 && p.presmooth_sigma_px <= 5)) return "presmooth_sigma_px outside [0, 5]";
+  if (!(p.local_norm_sigma_px >= 0 && p.local_norm_sigma_px <= 100)) return "local_norm_sigma_px outside [0, 100]";
+  if (!(p.local_norm_floor >= 0.5f && p.local_norm_floor <= 128)) return "local_norm_floor outside [0.5, 128]";
+  return {};
+}
+
 const char* DescriptorTypeName(fb::DescriptorType type) {
   switch (type) {
     case fb::DescriptorType::None: return "none";

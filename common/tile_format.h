@@ -15,6 +15,7 @@
 #include <bit>
 #include <cstddef>
 #include <cstdint>
+#include <string>
 
 #include "schemas/tile_generated.h"
 
@@ -106,6 +107,9 @@ struct TileFeaturePreprocessing {
   float local_norm_sigma_px = 0;
   float local_norm_floor = 8;
 };
+// Empty if the values are in range (what the writer may write and the
+// reader accepts), else the reason.
+std::string CheckFeaturePreprocessing(const TileFeaturePreprocessing& p);
 struct TilePosting {
   uint32_t cutout = 0;
   float weight = 0;

@@ -214,12 +214,8 @@ void TileReader::VerifyContent() {
     feature_preprocessing_.upright = fp->upright();
     feature_preprocessing_.local_norm_sigma_px = fp->local_norm_sigma_px();
     feature_preprocessing_.local_norm_floor = fp->local_norm_floor();
-    const TileFeaturePreprocessing& p = feature_preprocessing_;
-    if (!(p.contrast_clip >= 0 && p.contrast_clip <= 256) || p.contrast_tile_px < 8 ||
-        !(p.presmooth_sigma_px >= 0 && p.presmooth_sigma_px <= 5) ||
-        !(p.local_norm_sigma_px >= 0 && p.local_norm_sigma_px <= 100) ||
-        !(p.local_norm_floor >= 0.5f && p.local_norm_floor <= 128))
-      fail("feature preprocessing out of range");
+    const std::string why = CheckFeaturePreprocessing(feature_preprocessing_);
+    if (!why.empty()) fail("feature preprocessing: " + why);
   }
   const size_t features = keypoints_.size();
   if (features > 0 && descriptor_bytes_ == 0) fail("descriptor_bytes is 0 but there are features");

@@ -536,6 +536,14 @@ TEST(TileWriter, BadContentIsRefusedAndWritesNothing) {
   c = RandomContent(9);
   c.panoramas[0].world_from_pano.position.x() = NAN;
   EXPECT_THROW(WriteTile(path, c), InputError);
+  c = RandomContent(9);
+  c.feature_preprocessing.local_norm_floor = 0;  // would divide flat regions by zero
+  try {
+    WriteTile(path, c);
+    ADD_FAILURE() << "a zero local_norm_floor was written";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("local_norm_floor"), std::string::npos) << e.what();
+  }
   EXPECT_FALSE(fs::exists(path));
   EXPECT_TRUE(fs::is_empty(dir.path()));
 }

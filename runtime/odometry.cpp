@@ -233,6 +233,8 @@ TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& p) {
   o.init_min_baseline_m = p.tracker_init_min_baseline_m;
   o.mag_noise_deg = p.tracker_mag_noise_deg;
   o.mag_bias_sigma_deg = p.tracker_mag_bias_sigma_deg;
+  o.model_position_sigma_m = p.model_position_sigma_m;
+  o.model_yaw_sigma_deg = p.model_yaw_sigma_deg;
   return o;
 }
 

@@ -65,11 +65,13 @@ std::string TrackerOptions::Check() const {
   if (!(reinit_scale_inflation >= 1)) return "tracker reinit_scale_inflation must be >= 1";
   const double noises[] = {init_scale_extra_sigma,  mag_noise_deg,         mag_bias_sigma_deg,
                            mag_bias_walk_deg_per_sqrt_s, position_walk_m_per_sqrt_s, yaw_walk_deg_per_sqrt_s,
-                           scale_walk_per_sqrt_s,   vo_step_sigma,         vo_yaw_sigma_deg,
+                           scale_walk_per_sqrt_s,   vo_step_sigma,         vo_yaw_sigma_deg, vo_turn_sigma,
+                           model_position_sigma_m, model_yaw_sigma_deg,
                            no_vo_speed_sigma_m_per_s, no_vo_yaw_rate_sigma_deg_per_s};
   for (double v : noises)
     if (!(v >= 0) || !std::isfinite(v)) return "tracker noise parameters must be finite and >= 0";
   if (!(mag_noise_deg > 0)) return "tracker mag_noise_deg must be > 0";
+  if (mag_streak_reset < 0 || mag_streak_reset > 8) return "tracker mag_streak_reset must be in [0, 8]";
   return {};
 }
 
@@ -134,6 +136,21 @@ bool Tracker::StreakAgrees() const {
   return true;
 }
 
+void Tracker::ApplyModelFloor() {
+  const double floor_pos = o_.model_position_sigma_m * o_.model_position_sigma_m;
+  if (floor_pos > 0) {
+    // Adds (floor - lambda) v v^T along every position axis below the floor:
+    // a positive semi-definite addition, so P stays a covariance.
+    const Eigen::SelfAdjointEigenSolver<Mat3> eig(P_.topLeftCorner<3, 3>());
+    for (int i = 0; i < 3; ++i) {
+      const double deficit = floor_pos - eig.eigenvalues()(i);
+      if (deficit > 0) P_.topLeftCorner<3, 3>() += deficit * eig.eigenvectors().col(i) * eig.eigenvectors().col(i).transpose();
+    }
+  }
+  const double floor_yaw = DegToRad(o_.model_yaw_sigma_deg) * DegToRad(o_.model_yaw_sigma_deg);
+  if (P_(3, 3) < floor_yaw) P_(3, 3) = floor_yaw;
+}
+
 void Tracker::StartTrack(const Pose& pose, const Mat4& cov_rad, double scale, double scale_var) {
   const YawPitchRoll ypr = YawPitchRollFromWorldFromBody(pose.world_from_cam * body_from_cam_.transpose());
   x_.head<3>() = pose.position;
@@ -154,6 +171,7 @@ void Tracker::StartTrack(const Pose& pose, const Mat4& cov_rad, double scale, do
   state_ = TrackState::kTracking;
   last_fix_t_s_ = t_s_;
   rejected_streak_ = 0;
+  mag_streak_ = 0;
   have_scale_ = true;
   scale_ = scale;
   scale_var_ = scale_var;
@@ -197,7 +215,8 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
     // yaw (clockwise) changes by its Up component.
     const Vec3 g = W.transpose() * Vec3::UnitZ();
     const double vo_yaw = DegToRad(o_.vo_yaw_sigma_deg);
-    Q(3, 3) += g.dot(vo.rotation_covariance * g) + vo_yaw * vo_yaw;
+    const double turn = o_.vo_turn_sigma * dyaw;
+    Q(3, 3) += g.dot(vo.rotation_covariance * g) + vo_yaw * vo_yaw + turn * turn;
     // Pitch and roll take the rotation noise about the two other axes.
     tilt_var_ += 0.5 * (vo.rotation_covariance.trace() - g.dot(vo.rotation_covariance * g)) + vo_yaw * vo_yaw;
   } else {
@@ -302,6 +321,7 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Eige
     IKH.leftCols<4>() -= K;
     P_ = IKH * P_ * IKH.transpose() + K * R * K.transpose();
     P_ = 0.5 * (P_ + P_.transpose());
+    ApplyModelFloor();
     // Pitch and roll are not filtered: the fix's are the best we have.
     pitch_deg_ = ypr.pitch_deg;
     roll_deg_ = ypr.roll_deg;
@@ -334,9 +354,23 @@ bool Tracker::UpdateMagnetometer(double mag_yaw_deg) {
   Vec6 h = Vec6::Zero();
   h(3) = 1;
   h(5) = 1;
+  double S = h.dot(P_ * h) + r * r;
+  if (!(nu * nu / S <= o_.mag_gate_chi2)) {
+    if (o_.mag_streak_reset <= 0) return false;
+    mag_streak_nu_[mag_streak_ % kMaxMagStreak] = nu;
+    ++mag_streak_;
+    if (mag_streak_ < o_.mag_streak_reset) return false;
+    double mean = 0;
+    for (int i = 0; i < o_.mag_streak_reset; ++i) mean += mag_streak_nu_[(mag_streak_ - 1 - i) % kMaxMagStreak];
+    mean /= o_.mag_streak_reset;
+    for (int i = 0; i < o_.mag_streak_reset; ++i)
+      if (std::abs(mag_streak_nu_[(mag_streak_ - 1 - i) % kMaxMagStreak] - mean) > 3 * r) return false;
+    // They agree: the track's yaw is off by about their mean.
+    P_(3, 3) += mean * mean;
+    S = h.dot(P_ * h) + r * r;
+  }
+  mag_streak_ = 0;
   const Vec6 Ph = P_ * h;
-  const double S = h.dot(Ph) + r * r;
-  if (!(nu * nu / S <= o_.mag_gate_chi2)) return false;
   const Vec6 K = Ph / S;
   x_ += K * nu;
   x_(3) = WrapRad(x_(3));

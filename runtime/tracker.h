@@ -80,12 +80,30 @@ struct TrackerOptions {
   double mag_noise_deg = 3.0;
   double mag_bias_sigma_deg = 6.0;
   double mag_bias_walk_deg_per_sqrt_s = 0.02;
+  // This many magnetometer readings in a row outside the gate that agree with
+  // each other (each within 3 mag_noise_deg of their mean): the track's yaw
+  // is wrong (a VO rotation failed in a turn, which its covariance does not
+  // foresee), not the magnetometer; the yaw variance is raised to cover the
+  // disagreement and the reading applied. 0: never.
+  int mag_streak_reset = 3;
+  // The tile's own error (the profile's model_position_sigma_m and
+  // model_yaw_sigma_deg), common to consecutive fixes from the same
+  // panoramas: averaging fixes cannot take the track below it, so the
+  // posterior's position and yaw sigmas are floored there.
+  double model_position_sigma_m = 0.0;
+  double model_yaw_sigma_deg = 0.0;
   // Process noise beyond the VO covariance.
   double position_walk_m_per_sqrt_s = 0.05;
   double yaw_walk_deg_per_sqrt_s = 0.1;
   double scale_walk_per_sqrt_s = 0.01;   // relative drift of s
   double vo_step_sigma = 0.05;            // relative, per VO step (length error of c)
   double vo_yaw_sigma_deg = 0.3;          // per VO step
+  // Relative, of the yaw change of a VO step: in a turn the five-point
+  // rotation can be wrong by most of the turn while its Jacobian claims
+  // 0.1 deg (a facade filling the view: the rotation/translation
+  // ambiguity); this keeps the yaw variance honest so the magnetometer can
+  // pull it back.
+  double vo_turn_sigma = 0.3;
   // Without VO: constant velocity and yaw rate from the last VO step, with this noise.
   double no_vo_speed_sigma_m_per_s = 1.5;
   double no_vo_yaw_rate_sigma_deg_per_s = 30.0;  // a drone turns up to ~30 deg/s
@@ -158,6 +176,8 @@ class Tracker {
  private:
   void StartTrack(const Pose& world_from_cam, const Mat4& cov_rad, double scale, double scale_var);
   void CheckLoss();
+  // Raises the posterior's position and yaw variances to the model floor.
+  void ApplyModelFloor();
   bool InsideGpsGate(const Vec3& position, const Mat4& cov_rad, const Eigen::Vector2d* gps_en) const;
   // True when the last max_rejected_streak rejected fixes agree with each other.
   bool StreakAgrees() const;
@@ -175,6 +195,9 @@ class Tracker {
   double last_fix_t_s_ = 0;
   int rejected_streak_ = 0;
   double last_fix_chi2_ = 0;
+  static constexpr int kMaxMagStreak = 8;
+  int mag_streak_ = 0;                      // gated-out magnetometer readings in a row
+  double mag_streak_nu_[kMaxMagStreak] = {};  // their innovations (rad)
   // The rejected fixes of the current streak (a ring of the last kMaxStreak):
   // innovation (fix minus track), the fix's covariance and the track's.
   struct RejectedFix {

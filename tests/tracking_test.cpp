@@ -13,6 +13,8 @@
 #include <cstdlib>
 #include <vector>
 
+#include <Eigen/Eigenvalues>
+
 #include "common/random.h"
 #include "common/rotation.h"
 #include "common/geodesy.h"
@@ -726,6 +728,170 @@ TEST(Tracker, HeightVarianceGrowsWithTheDistanceFlownOnAPropagatedTilt) {
   std::printf("height variance after %.0f m: %.4f vs %.4f m^2 (difference %.4f, expected %.4f)\n", distance,
               height_var[0], height_var[1], height_var[1] - height_var[0], expected);
   EXPECT_NEAR(height_var[1] - height_var[0], expected, 0.2 * expected);
+}
+
+// Consecutive fixes share the tile's error (the panorama's pose, the facade
+// relief the model lacks): a hovering drone fixed 40 times from the same
+// map has errors b + w_k, b common (model_sigma) and w_k white. Averaging
+// the fixes takes the posterior sigma towards 0 but never its error below
+// |b|: without the floor the track is overconfident (about half the runs
+// inside the 95% region); with it (the profile's model_position_sigma_m,
+// which the localizer also adds to every fix) about 88%: the floor covers b
+// but not the few percent the white errors' average adds on top.
+TEST(Tracker, CorrelatedMapErrorFloorsThePosterior) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  const double model_sigma = 0.15, white_sigma = 0.2, model_yaw_deg = 0.5;
+  int inside[2] = {0, 0};
+  const int runs = 1000;
+  for (int floored = 0; floored < 2; ++floored) {
+    uint64_t rng = seed;  // the same draws for both
+    TrackerOptions o;
+    o.model_position_sigma_m = floored ? model_sigma : 0.0;
+    o.model_yaw_sigma_deg = floored ? model_yaw_deg : 0.0;
+    for (int run = 0; run < runs; ++run) {
+      Tracker tr(o, BodyFromCamDefault());
+      Pose start;
+      start.world_from_cam = Eigen::AngleAxisd(-kPi / 2, Vec3::UnitX()).toRotationMatrix();  // looking north
+      start.position = Vec3(100, 200, 10);
+      Pose truth = start;  // where it hovers: 2 m north of the start
+      truth.position += Vec3(0, 2, 0);
+      const Vec3 b = model_sigma * Vec3(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng));
+      Mat4 cov = Mat4::Zero();
+      cov.topLeftCorner<3, 3>().diagonal().setConstant(white_sigma * white_sigma + model_sigma * model_sigma);
+      cov(3, 3) = 0.3 * 0.3 + model_yaw_deg * model_yaw_deg;
+      auto noisy = [&](const Pose& p) {
+        Pose fix = p;
+        fix.position += b + white_sigma * Vec3(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng));
+        return fix;
+      };
+      // Start and a 2 m step forward (initialises the scale), then hover.
+      tr.Predict(0, VoIncrement{});
+      tr.UpdateFix(noisy(start), cov);
+      VoIncrement ahead;
+      ahead.rotation_valid = ahead.translation_valid = true;
+      ahead.cam2_in_cam1 = Vec3(0, 0, 2.0);
+      tr.Predict(0.5, ahead);
+      tr.UpdateFix(noisy(truth), cov);
+      VoIncrement still;  // hovering: VO measures no motion
+      still.rotation_valid = still.translation_valid = true;
+      for (int k = 2; k < 40; ++k) {
+        tr.Predict(0.5 * k, still);
+        tr.UpdateFix(noisy(truth), cov);
+      }
+      ASSERT_TRUE(tr.tracking());
+      const Vec3 e = tr.position() - truth.position;
+      const Mat3 C = tr.EnuYawCovariance().topLeftCorner<3, 3>();
+      inside[floored] += e.dot(C.ldlt().solve(e)) < 7.815 ? 1 : 0;
+      if (floored) {
+        const Eigen::SelfAdjointEigenSolver<Mat3> eig(C);
+        EXPECT_GE(eig.eigenvalues().minCoeff(), model_sigma * model_sigma * (1 - 1e-9));
+        EXPECT_GE(tr.EnuYawCovariance()(3, 3), model_yaw_deg * model_yaw_deg * (1 - 1e-9));
+      }
+    }
+  }
+  const double share_raw = static_cast<double>(inside[0]) / runs, share_floored = static_cast<double>(inside[1]) / runs;
+  std::printf("inside the 95%% region: %.3f without the floor, %.3f with it\n", share_raw, share_floored);
+  EXPECT_LT(share_raw, 0.6);
+  EXPECT_GE(share_floored, 0.84);
+  EXPECT_LE(share_floored, 0.99);
+}
+
+// A turn the VO got wrong: one step claims a rotation 25 deg off the truth
+// with a tenth of a degree of uncertainty. The magnetometer readings that
+// follow all disagree with the track the same way; the first ones fall
+// outside the gate, the third one in a row resets the yaw, which then
+// follows the magnetometer. Without the streak rule the yaw stays wrong;
+// readings that disagree with each other (a disturbed magnetometer near
+// steel) do not trigger it.
+TEST(Tracker, AgreeingMagnetometerReadingsCorrectAYawTheVoGotWrong) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  const double bias = 4.0;
+  double final_error[3] = {0, 0, 0};
+  for (int variant = 0; variant < 3; ++variant) {  // 0: rule on, 1: rule off, 2: scattered readings
+    uint64_t rng = seed;
+    TrackerOptions o;
+    // The bad step claims a turn the drone did not make; the turn term would
+    // widen the gate by itself (YawVarianceGrowsWithTheTurn): off here, to
+    // see the streak rule alone (the VO can also miss a turn it claims not to make).
+    o.vo_turn_sigma = 0;
+    if (variant == 1) o.mag_streak_reset = 0;
+    const Flight f = MakeFlight(rng, 120);
+    Tracker tr(o, BodyFromCamDefault());
+    size_t k = 0;
+    for (; k < 80; ++k) {
+      tr.Predict(f.t[k], k == 0 ? VoIncrement{} : NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+      if (k % 8 == 0) {
+        Mat4 cov;
+        tr.UpdateFix(NoisyFix(rng, f.truth[k], &cov), cov);
+      }
+      tr.UpdateMagnetometer(f.yaw_deg[k] + bias + 2.5 * RandomGaussian(rng));
+    }
+    ASSERT_TRUE(tr.tracking());
+    VoIncrement bad = NoisyVo(rng, f.truth[k - 1], f.truth[k], o);
+    const Vec3 up_cam1 = f.truth[k - 1].world_from_cam.transpose() * Vec3::UnitZ();
+    bad.cam2_from_cam1 = bad.cam2_from_cam1 * Eigen::AngleAxisd(DegToRad(25), up_cam1).toRotationMatrix();
+    tr.Predict(f.t[k], bad);
+    ++k;
+    EXPECT_GT(std::abs(WrapDeg180(tr.yaw_deg() - f.yaw_deg[k - 1])), 20.0);
+    int accepted_at = -1;
+    for (int i = 0; i < 8; ++i, ++k) {
+      tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+      double reading = f.yaw_deg[k] + bias + 2.5 * RandomGaussian(rng);
+      if (variant == 2) reading += (i % 2 == 0 ? 60.0 : -60.0);
+      const bool accepted = tr.UpdateMagnetometer(reading);
+      if (accepted && accepted_at < 0) accepted_at = i;
+    }
+    final_error[variant] = std::abs(WrapDeg180(tr.yaw_deg() - f.yaw_deg[k - 1]));
+    if (variant == 0) {
+      EXPECT_EQ(accepted_at, o.mag_streak_reset - 1);
+      // Pulled back to within the magnetometer's noise (and the bias estimate's error).
+      EXPECT_LT(final_error[variant], 6.0);
+    } else {
+      EXPECT_EQ(accepted_at, -1) << "variant " << variant;
+      EXPECT_GT(final_error[variant], 20.0) << "variant " << variant;
+    }
+  }
+  std::printf("yaw error after the wrong turn and 8 magnetometer readings: %.1f deg (rule), %.1f (no rule), %.1f (scattered)\n",
+              final_error[0], final_error[1], final_error[2]);
+}
+
+// The yaw variance a VO step adds grows with the step's turn (vo_turn_sigma
+// of the yaw change): two tracks that differ only in one step's rotation
+// (0 vs 15 deg about the vertical) differ by (vo_turn_sigma * 15 deg)^2.
+TEST(Tracker, YawVarianceGrowsWithTheTurn) {
+  TrackerOptions o;
+  double yaw_var[2] = {0, 0};
+  const double turn_deg[2] = {0.0, 15.0};
+  for (int t = 0; t < 2; ++t) {
+    Tracker tr(o, BodyFromCamDefault());
+    Pose start;
+    start.world_from_cam = Eigen::AngleAxisd(-kPi / 2, Vec3::UnitX()).toRotationMatrix();  // looking north, level
+    start.position = Vec3(100, 200, 10);
+    Mat4 cov = Mat4::Zero();
+    cov(0, 0) = cov(1, 1) = cov(2, 2) = 0.01;
+    cov(3, 3) = 0.25;
+    tr.Predict(0, VoIncrement{});
+    tr.UpdateFix(start, cov);
+    Pose second = start;
+    second.position += start.world_from_cam * Vec3(0, 0, 2.0);
+    VoIncrement ahead;
+    ahead.rotation_valid = ahead.translation_valid = true;
+    ahead.cam2_in_cam1 = Vec3(0, 0, 2.0);
+    tr.Predict(1.5, ahead);
+    ASSERT_EQ(tr.UpdateFix(second, cov), FixDecision::kInitialised);
+    const double before = tr.covariance()(3, 3);
+    VoIncrement turn;
+    turn.rotation_valid = true;
+    const Vec3 up_cam = start.world_from_cam.transpose() * Vec3::UnitZ();
+    turn.cam2_from_cam1 = Eigen::AngleAxisd(DegToRad(turn_deg[t]), up_cam).toRotationMatrix();
+    tr.Predict(2.0, turn);
+    EXPECT_NEAR(std::abs(WrapDeg180(tr.yaw_deg() - 0.0)), turn_deg[t], 1e-6);
+    yaw_var[t] = tr.covariance()(3, 3) - before;
+  }
+  const double expected = std::pow(o.vo_turn_sigma * DegToRad(turn_deg[1]), 2);
+  EXPECT_NEAR(yaw_var[1] - yaw_var[0], expected, 1e-3 * expected);
 }
 
 TEST(Tracker, InitialisesTheScaleFromTwoFixes) {

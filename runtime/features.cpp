@@ -114,20 +114,38 @@ void FeatureExtractor::Detect(const cv::Mat& image, const cv::Mat& mask,
     gray = &normalized_;
   }
   if (options_.local_norm_sigma_px > 0) {
-    const double s = options_.local_norm_sigma_px;
+    const double sigma = options_.local_norm_sigma_px;
     gray->convertTo(ln_float_, CV_32F);
-    cv::GaussianBlur(ln_float_, ln_mean_, cv::Size(), s, s, cv::BORDER_REFLECT);
     cv::multiply(ln_float_, ln_float_, ln_sq_);
-    cv::GaussianBlur(ln_sq_, ln_sq_mean_, cv::Size(), s, s, cv::BORDER_REFLECT);
-    // std = sqrt(max(E[x^2] - E[x]^2, 0)); out = 128 + 32 (x - mean) / (std + floor)
-    cv::multiply(ln_mean_, ln_mean_, ln_sq_);
-    cv::subtract(ln_sq_mean_, ln_sq_, ln_sq_mean_);
-    cv::max(ln_sq_mean_, 0.0, ln_sq_mean_);
-    cv::sqrt(ln_sq_mean_, ln_sq_mean_);
-    ln_sq_mean_ += options_.local_norm_floor;
-    cv::subtract(ln_float_, ln_mean_, ln_float_);
-    cv::divide(ln_float_, ln_sq_mean_, ln_float_, 32.0);
-    ln_float_.convertTo(ln_out_, CV_8U, 1.0, 128.0);
+    // Reduce by d (an area average: a box of width d, variance d^2 / 12),
+    // blur with what is left of sigma at that scale, and interpolate back.
+    const int d = std::max(1, static_cast<int>(sigma / 2.5));
+    if (d > 1) {
+      const cv::Size small((gray->cols + d - 1) / d, (gray->rows + d - 1) / d);
+      cv::resize(ln_float_, ln_small_, small, 0, 0, cv::INTER_AREA);
+      cv::resize(ln_sq_, ln_small_sq_, small, 0, 0, cv::INTER_AREA);
+      const double rest = std::sqrt(std::max(sigma * sigma - d * d / 12.0, 0.25)) / d;
+      cv::GaussianBlur(ln_small_, ln_small_blur_, cv::Size(), rest, rest, cv::BORDER_REFLECT);
+      cv::GaussianBlur(ln_small_sq_, ln_small_sq_blur_, cv::Size(), rest, rest, cv::BORDER_REFLECT);
+      cv::resize(ln_small_blur_, ln_mean_, gray->size(), 0, 0, cv::INTER_LINEAR);
+      cv::resize(ln_small_sq_blur_, ln_sq_mean_, gray->size(), 0, 0, cv::INTER_LINEAR);
+    } else {
+      cv::GaussianBlur(ln_float_, ln_mean_, cv::Size(), sigma, sigma, cv::BORDER_REFLECT);
+      cv::GaussianBlur(ln_sq_, ln_sq_mean_, cv::Size(), sigma, sigma, cv::BORDER_REFLECT);
+    }
+    // out = 128 + 32 (x - mean) / (sqrt(max(E[x^2] - mean^2, 0)) + floor), one pass.
+    ln_out_.create(gray->size(), CV_8U);
+    const float floor_gray = options_.local_norm_floor;
+    for (int y = 0; y < gray->rows; ++y) {
+      const float* x = ln_float_.ptr<float>(y);
+      const float* m = ln_mean_.ptr<float>(y);
+      const float* q = ln_sq_mean_.ptr<float>(y);
+      uint8_t* o = ln_out_.ptr<uint8_t>(y);
+      for (int i = 0; i < gray->cols; ++i) {
+        const float sd = std::sqrt(std::max(q[i] - m[i] * m[i], 0.0f)) + floor_gray;
+        o[i] = cv::saturate_cast<uint8_t>(128.0f + 32.0f * (x[i] - m[i]) / sd);
+      }
+    }
     gray = &ln_out_;
   }
   if (options_.presmooth_sigma_px > 0) {

@@ -66,7 +66,10 @@ struct FeatureOptions {
   bool upright = false;
   // Local contrast normalisation after CLAHE: (I - mean) / (std + floor)
   // over a Gaussian window, remapped to 8 bits. Removes the local gain and
-  // offset a change of light puts on a surface. 0: off.
+  // offset a change of light puts on a surface. 0: off. The window's mean
+  // and mean square are smooth, so they are computed on the image reduced
+  // by about sigma / 2.5 (area averages, a Gaussian of the remaining width,
+  // bilinear back up): a quarter of the time of full-size blurs.
   float local_norm_sigma_px = 0;
   float local_norm_floor = 8;   // grey levels: keeps flat, noisy regions flat
 
@@ -149,6 +152,7 @@ class FeatureExtractor {
   cv::Ptr<cv::CLAHE> clahe_;
   cv::Mat gray_, normalized_, smoothed_;
   cv::Mat ln_float_, ln_mean_, ln_sq_, ln_sq_mean_, ln_out_;
+  cv::Mat ln_small_, ln_small_sq_, ln_small_blur_, ln_small_sq_blur_;
   std::vector<cv::KeyPoint> cv_keypoints_;
   cv::Mat cv_descriptors_;
 };

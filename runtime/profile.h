@@ -39,7 +39,11 @@ struct RuntimeProfile {
   double candidate_height_weight = 1.0;  // per metre of height difference (sonar height vs view height)
   double prior_max_age_s = 5.0;      // the last pose is a prior only this long
   int global_candidates = 8;         // cutouts taken from the global index without a prior
-  int max_db_features_per_cutout = 32768;  // capacity per cutout (matcher, verification)
+  // Capacity per cutout (matcher, verification): a cutout with more is
+  // matched on its strongest (the builder stores them first). The tiles hold
+  // about 1600 per cutout; 1200 matched as well on zurich and small
+  // (docs/runtime.md, session 5) for a quarter less matching time.
+  int max_db_features_per_cutout = 1200;
 
   // ---- matching and verification ------------------------------------------------
   int max_matches = 4096;          // pooled 2D-3D matches of one frame (all candidates)

@@ -22,7 +22,7 @@ candidate_heading_weight_m_per_deg: 0.15   # ranking: metres per degree of headi
 candidate_height_weight: 1.0               # ranking: metres per metre of height difference
 prior_max_age_s: 5.0
 global_candidates: 8
-max_db_features_per_cutout: 32768
+max_db_features_per_cutout: 1200     # the strongest of each cutout; the tiles hold ~1600
 
 # ---- matching and verification ----
 max_matches: 4096

@@ -177,7 +177,35 @@ void Tracker::StartTrack(const Pose& pose, const Mat4& cov_rad, double scale, do
   scale_var_ = scale_var;
 }
 
+Tracker::PredictState Tracker::SaveState() const {
+  PredictState s;
+  s.t_s = t_s_;
+  s.x = x_;
+  s.P = P_;
+  s.pitch_deg = pitch_deg_;
+  s.roll_deg = roll_deg_;
+  s.tilt_var = tilt_var_;
+  s.tilt_distance_m = tilt_distance_m_;
+  s.velocity_m_per_s = velocity_m_per_s_;
+  s.yaw_rate_rad_per_s = yaw_rate_rad_per_s_;
+  return s;
+}
+
+void Tracker::RestoreState(const PredictState& s) {
+  t_s_ = s.t_s;
+  x_ = s.x;
+  P_ = s.P;
+  pitch_deg_ = s.pitch_deg;
+  roll_deg_ = s.roll_deg;
+  tilt_var_ = s.tilt_var;
+  tilt_distance_m_ = s.tilt_distance_m;
+  velocity_m_per_s_ = s.velocity_m_per_s;
+  yaw_rate_rad_per_s_ = s.yaw_rate_rad_per_s;
+}
+
 void Tracker::Predict(double t_s, const VoIncrement& vo) {
+  can_undo_vo_ = state_ == TrackState::kTracking && have_time_ && (vo.rotation_valid || vo.translation_valid);
+  if (can_undo_vo_) before_vo_ = SaveState();
   double dt = have_time_ ? t_s - t_s_ : 0.0;
   if (!(dt >= 0)) dt = 0;
   t_s_ = t_s;
@@ -299,11 +327,32 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Eige
   } else {
     // ---- tracking: gated update ----
     Eigen::Vector4d nu;
-    nu.head<3>() = pose.position - x_.head<3>();
-    nu(3) = WrapRad(yaw - x_(3));
-    const Mat4 S = P_.topLeftCorner<4, 4>() + R;
-    const Eigen::LDLT<Mat4> ldlt(S);
-    const double d2 = nu.dot(ldlt.solve(nu));
+    auto innovation = [&](const Tracker& t, Eigen::Vector4d* n) {
+      n->head<3>() = pose.position - t.x_.head<3>();
+      (*n)(3) = WrapRad(yaw - t.x_(3));
+      return Eigen::LDLT<Mat4>(t.P_.topLeftCorner<4, 4>() + R);
+    };
+    Eigen::LDLT<Mat4> ldlt = innovation(*this, &nu);
+    double d2 = nu.dot(ldlt.solve(nu));
+    if (!(d2 <= o_.gate_chi2) && o_.undo_vo_on_rejected_fix && can_undo_vo_) {
+      // Was it the frame's VO step? Predict this frame again without it, on
+      // a copy (fixed-size members: no allocation), and keep the copy if the
+      // fix fits it.
+      Tracker trial = *this;
+      trial.RestoreState(before_vo_);
+      trial.Predict(t_s_, VoIncrement{});
+      Eigen::Vector4d nu_without;
+      const Eigen::LDLT<Mat4> ldlt_without = innovation(trial, &nu_without);
+      const double d2_without = nu_without.dot(ldlt_without.solve(nu_without));
+      if (trial.state_ == TrackState::kTracking && d2_without <= o_.gate_chi2) {
+        const int undone = vo_steps_undone_ + 1;
+        *this = trial;
+        vo_steps_undone_ = undone;
+        ldlt = innovation(*this, &nu);
+        d2 = d2_without;
+      }
+    }
+    can_undo_vo_ = false;
     last_fix_chi2_ = d2;
     if (!(d2 <= o_.gate_chi2)) {
       RejectedFix& r = streak_[rejected_streak_ % kMaxStreak];

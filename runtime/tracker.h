@@ -104,6 +104,13 @@ struct TrackerOptions {
   // ambiguity); this keeps the yaw variance honest so the magnetometer can
   // pull it back.
   double vo_turn_sigma = 0.3;
+  // A fix outside the gate is tried once more against the prediction made
+  // without the frame's VO step (constant velocity and yaw rate, the no-VO
+  // noise below); inside that gate, the VO step is taken for the failure
+  // (a planar twin's translation, a broken chain's step length) and the fix
+  // is applied to that prediction. Off: the track keeps a wrong VO step and
+  // rejects the right fixes until the streak ends it.
+  bool undo_vo_on_rejected_fix = true;
   // Without VO: constant velocity and yaw rate from the last VO step, with this noise.
   double no_vo_speed_sigma_m_per_s = 1.5;
   double no_vo_yaw_rate_sigma_deg_per_s = 30.0;  // a drone turns up to ~30 deg/s
@@ -172,6 +179,8 @@ class Tracker {
   int rejected_streak() const { return rejected_streak_; }
   // Mahalanobis distance^2 of the last fix offered to UpdateFix.
   double last_fix_chi2() const { return last_fix_chi2_; }
+  // VO steps dropped because a fix contradicted them (undo_vo_on_rejected_fix).
+  int vo_steps_undone() const { return vo_steps_undone_; }
 
  private:
   void StartTrack(const Pose& world_from_cam, const Mat4& cov_rad, double scale, double scale_var);
@@ -182,8 +191,23 @@ class Tracker {
   // True when the last max_rejected_streak rejected fixes agree with each other.
   bool StreakAgrees() const;
 
+  // What Predict changes, to redo a prediction without its VO step.
+  struct PredictState {
+    double t_s = 0;
+    Vec6 x = Vec6::Zero();
+    Mat6 P = Mat6::Identity();
+    double pitch_deg = 0, roll_deg = 0, tilt_var = 0, tilt_distance_m = 0;
+    Vec3 velocity_m_per_s = Vec3::Zero();
+    double yaw_rate_rad_per_s = 0;
+  };
+  PredictState SaveState() const;
+  void RestoreState(const PredictState& s);
+
   TrackerOptions o_;
   Mat3 body_from_cam_;
+  bool can_undo_vo_ = false;       // the last Predict used VO and no fix came since
+  PredictState before_vo_;         // the state before that Predict
+  int vo_steps_undone_ = 0;
   TrackState state_ = TrackState::kWaiting;
   double t_s_ = 0;
   bool have_time_ = false;

@@ -754,8 +754,8 @@ TEST(Tracker, CorrelatedMapErrorFloorsThePosterior) {
       Pose start;
       start.world_from_cam = Eigen::AngleAxisd(-kPi / 2, Vec3::UnitX()).toRotationMatrix();  // looking north
       start.position = Vec3(100, 200, 10);
-      Pose truth = start;  // where it hovers: 2 m north of the start
-      truth.position += Vec3(0, 2, 0);
+      Pose truth = start;  // where it hovers: 4 m north of the start (well above init_min_baseline_m with the noise)
+      truth.position += Vec3(0, 4, 0);
       const Vec3 b = model_sigma * Vec3(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng));
       Mat4 cov = Mat4::Zero();
       cov.topLeftCorner<3, 3>().diagonal().setConstant(white_sigma * white_sigma + model_sigma * model_sigma);
@@ -765,12 +765,12 @@ TEST(Tracker, CorrelatedMapErrorFloorsThePosterior) {
         fix.position += b + white_sigma * Vec3(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng));
         return fix;
       };
-      // Start and a 2 m step forward (initialises the scale), then hover.
+      // Start and a 4 m step forward (initialises the scale), then hover.
       tr.Predict(0, VoIncrement{});
       tr.UpdateFix(noisy(start), cov);
       VoIncrement ahead;
       ahead.rotation_valid = ahead.translation_valid = true;
-      ahead.cam2_in_cam1 = Vec3(0, 0, 2.0);
+      ahead.cam2_in_cam1 = Vec3(0, 0, 4.0);
       tr.Predict(0.5, ahead);
       tr.UpdateFix(noisy(truth), cov);
       VoIncrement still;  // hovering: VO measures no motion
@@ -892,6 +892,52 @@ TEST(Tracker, YawVarianceGrowsWithTheTurn) {
   }
   const double expected = std::pow(o.vo_turn_sigma * DegToRad(turn_deg[1]), 2);
   EXPECT_NEAR(yaw_var[1] - yaw_var[0], expected, 1e-3 * expected);
+}
+
+// One VO step goes wrong (a planar twin's translation: 3 m sideways, with
+// the confidence of a good step). The right fix of that frame is outside the
+// gate of the prediction with that step but inside the one without it: the
+// step is dropped and the fix applied. With the rule off the fix is
+// rejected and the track keeps the error. A look-alike 12 m off is still
+// rejected with the rule on.
+TEST(Tracker, AFixThatContradictsOneVoStepUndoesTheStep) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  for (const bool undo : {true, false}) {
+    uint64_t rng = seed;
+    TrackerOptions o;
+    o.undo_vo_on_rejected_fix = undo;
+    const Flight f = MakeFlight(rng, 200);
+    Tracker tr(o, BodyFromCamDefault());
+    RunUntil(rng, f, 81, o, &tr);
+    ASSERT_TRUE(tr.tracking());
+    const size_t k = 81;
+    VoIncrement bad = NoisyVo(rng, f.truth[k - 1], f.truth[k], o);
+    bad.cam2_in_cam1 += Vec3(3.0 / kTrueScale, 0, 0);  // camera x: sideways
+    tr.Predict(f.t[k], bad);
+    // A confident fix (0.15 m, 0.5 deg), as the localizer's are.
+    Mat4 tight = Mat4::Zero();
+    tight.topLeftCorner<3, 3>() = 0.15 * 0.15 * Mat3::Identity();
+    tight(3, 3) = 0.25;
+    Pose fix = f.truth[k];
+    fix.position += 0.15 * Vec3(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng));
+    const FixDecision d = tr.UpdateFix(fix, tight);
+    if (undo) {
+      EXPECT_EQ(d, FixDecision::kAccepted);
+      EXPECT_EQ(tr.vo_steps_undone(), 1);
+      EXPECT_LT((tr.position() - f.truth[k].position).norm(), 1.0);  // the 3 m step is gone
+      // A look-alike in the next frame: still rejected.
+      tr.Predict(f.t[k + 1], NoisyVo(rng, f.truth[k], f.truth[k + 1], o));
+      Pose wrong = f.truth[k + 1];
+      wrong.position += Vec3(12, 0, 0);
+      EXPECT_EQ(tr.UpdateFix(wrong, tight), FixDecision::kRejected);
+      EXPECT_EQ(tr.vo_steps_undone(), 1);
+    } else {
+      EXPECT_EQ(d, FixDecision::kRejected);
+      EXPECT_EQ(tr.vo_steps_undone(), 0);
+      EXPECT_GT((tr.position() - f.truth[k].position).norm(), 2.0);
+    }
+  }
 }
 
 TEST(Tracker, InitialisesTheScaleFromTwoFixes) {

@@ -6,7 +6,12 @@
 // The accuracy bounds below are the level the system reaches today on this
 // world, asserted so that it cannot silently get worse; they are NOT the
 // issue's targets (recall@(5 m, 10 deg) >= 95%, gross errors <= 0.5%), which
-// are not met yet (docs/status.md says by how much and why).
+// are not met yet (docs/status.md says by how much and why). The tracked
+// flight is held to issue 7's accuracy targets (TinyTrackingGivesEveryFrameAPose).
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <string>
@@ -16,6 +21,7 @@
 #include "builder/pipeline.h"
 #include "common/dataset_io.h"
 #include "tests/test_util.h"
+#include "tools/eval_plots.h"
 #include "tools/evaluation.h"
 #include "tools/synth/generator.h"
 
@@ -62,8 +68,10 @@ const World& TinyWorld() {
   return world;
 }
 
-// Runs mavloc-localize on the flight; returns the scored metrics.
-FlightMetrics LocalizeAndScore(const World& world, const std::string& profile_text, const std::string& tag) {
+// Runs mavloc-localize on the flight; returns the scored metrics (and the
+// rows, if poses is given).
+FlightMetrics LocalizeAndScore(const World& world, const std::string& profile_text, const std::string& tag,
+                               std::vector<PoseRecord>* poses_out = nullptr) {
   testing::ScratchDir scratch("e2e_" + tag);
   const std::string profile = scratch.File("profile.yaml");
   testing::WriteText(profile, "%YAML:1.0\n---\n" + profile_text);
@@ -73,9 +81,20 @@ FlightMetrics LocalizeAndScore(const World& world, const std::string& profile_te
                           profile + " --deterministic > " + scratch.File("log.txt") + " 2>&1";
   EXPECT_EQ(std::system(cmd.c_str()), 0) << testing::ReadText(scratch.File("log.txt"));
   const auto truth = ReadFrameTruth(world.dataset + "/groundtruth/flights/flight_00.csv");
-  const FlightMetrics m = EvaluateFlight(truth, ReadPoses(poses), poses);
+  const std::vector<PoseRecord> rows = ReadPoses(poses);
+  const FlightMetrics m = EvaluateFlight(truth, rows, poses);
   std::cerr << FormatMetricsTable(m, tag);
+  if (poses_out) *poses_out = rows;
   return m;
+}
+
+bool InsideTriangle(const Vec2& p, const std::array<Vec2, 3>& t) {
+  auto side = [](const Vec2& a, const Vec2& b, const Vec2& q) {
+    return (b.x() - a.x()) * (q.y() - a.y()) - (b.y() - a.y()) * (q.x() - a.x());
+  };
+  const double d1 = side(t[0], t[1], p), d2 = side(t[1], t[2], p), d3 = side(t[2], t[0], p);
+  const bool has_neg = d1 < 0 || d2 < 0 || d3 < 0, has_pos = d1 > 0 || d2 > 0 || d3 > 0;
+  return !(has_neg && has_pos);
 }
 
 TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
@@ -98,6 +117,72 @@ TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
   // model_position_sigma_m): measured 87.5% of the ok fixes inside their 95%
   // ellipsoid (without it, on the session-3 tile: 23%).
   EXPECT_GE(m.covariance_consistency, 0.7);
+}
+
+// Issue 7 on tiny: with the product's default profile (tracking on), every
+// frame after the first pose has one, the fused path is within the issue's
+// accuracy (position RMSE <= 1 m, worst <= 3 m, yaw RMSE <= 2 deg), and no
+// fused position is inside a building's footprint where the drone is not.
+// Measured (session 5): 28 of 30 frames (the first two before any fix),
+// RMSE 0.27 m, worst 0.66 m, yaw RMSE 1.5 deg, no gross error, 89% inside
+// their 95% region (the issue's 90% is asserted on zurich, not here: 28
+// frames move it by 3.6 points each).
+TEST(EndToEnd, TinyTrackingGivesEveryFrameAPose) {
+  const World& world = TinyWorld();
+  std::vector<PoseRecord> rows;
+  const FlightMetrics m = LocalizeAndScore(world, "tracking: 1\n", "tracking", &rows);
+  ASSERT_EQ(m.rows, m.frames);
+  const auto truth = ReadFrameTruth(world.dataset + "/groundtruth/flights/flight_00.csv");
+  ASSERT_EQ(truth.size(), rows.size());
+  const auto footprints = ReadBuildingFootprints(world.dataset + "/model/cadastral.obj");
+  ASSERT_FALSE(footprints.empty());
+  auto in_building = [&](const Vec3& p) {
+    for (const auto& t : footprints)
+      if (InsideTriangle(p.head<2>(), t)) return true;
+    return false;
+  };
+  size_t first = rows.size();
+  for (size_t i = 0; i < rows.size(); ++i)
+    if (rows[i].status == PoseStatus::kOk) {
+      first = i;
+      break;
+    }
+  ASSERT_LT(first, size_t{5}) << "no pose in the first five frames";
+  double sum_sq = 0, worst = 0, sum_sq_yaw = 0;
+  int n = 0, inside_wrongly = 0;
+  for (size_t i = first; i < rows.size(); ++i) {
+    const PoseRecord& r = rows[i];
+    EXPECT_EQ(r.status, PoseStatus::kOk) << "frame " << r.frame_id << " after the first pose has none";
+    if (r.status != PoseStatus::kOk) continue;
+    const Vec3 e = r.world_from_cam.position - truth[i].world_from_cam.position;
+    sum_sq += e.squaredNorm();
+    worst = std::max(worst, e.norm());
+    const double ey = WrapDeg180(r.yaw_deg - truth[i].body.yaw_deg);
+    sum_sq_yaw += ey * ey;
+    ++n;
+    if (in_building(r.world_from_cam.position) && !in_building(truth[i].world_from_cam.position)) ++inside_wrongly;
+  }
+  // The footprint test itself: the flight is in the streets, a building's
+  // roof triangle's centre is inside.
+  int truth_inside = 0;
+  for (const FrameTruth& t : truth) truth_inside += in_building(t.world_from_cam.position) ? 1 : 0;
+  EXPECT_EQ(truth_inside, 0);
+  auto area = [](const std::array<Vec2, 3>& t) {
+    return std::abs((t[1] - t[0]).x() * (t[2] - t[0]).y() - (t[1] - t[0]).y() * (t[2] - t[0]).x()) / 2;
+  };
+  const auto& f0 = *std::max_element(footprints.begin(), footprints.end(),
+                                     [&](const auto& a, const auto& b) { return area(a) < area(b); });
+  ASSERT_GT(area(f0), 1.0);
+  EXPECT_TRUE(in_building(Vec3((f0[0].x() + f0[1].x() + f0[2].x()) / 3, (f0[0].y() + f0[1].y() + f0[2].y()) / 3, 0)));
+  ASSERT_GT(n, 0);
+  const double rmse = std::sqrt(sum_sq / n), yaw_rmse = std::sqrt(sum_sq_yaw / n);
+  std::printf("tiny, tracking: %d frames with a pose from frame %zu, RMSE %.2f m, worst %.2f m, yaw RMSE %.2f deg\n", n,
+              first, rmse, worst, yaw_rmse);
+  EXPECT_LE(rmse, 1.0);
+  EXPECT_LE(worst, 3.0);
+  EXPECT_LE(yaw_rmse, 2.0);
+  EXPECT_EQ(inside_wrongly, 0);
+  EXPECT_EQ(m.gross_error_rate, 0.0);
 }
 
 }  // namespace

@@ -71,7 +71,8 @@ std::string TrackerOptions::Check() const {
   for (double v : noises)
     if (!(v >= 0) || !std::isfinite(v)) return "tracker noise parameters must be finite and >= 0";
   if (!(mag_noise_deg > 0)) return "tracker mag_noise_deg must be > 0";
-  if (mag_streak_reset < 0 || mag_streak_reset > 8) return "tracker mag_streak_reset must be in [0, 8]";
+  if (mag_streak_reset < 0 || mag_streak_reset > Tracker::kMaxMagStreak)
+    return "tracker mag_streak_reset must be in [0, " + std::to_string(Tracker::kMaxMagStreak) + "]";
   return {};
 }
 

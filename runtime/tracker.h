@@ -42,6 +42,12 @@
 // track. A fix that starts or re-starts a track must also lie inside the GPS
 // gate when the frame has a GPS fix (gps_sigma_m per horizontal axis): a lost
 // track is where a confident wrong fix does most harm.
+// Session 5 (docs/tracking.md): after every update the position and yaw
+// variances are floored at the tile's model error (consecutive fixes share
+// it, so averaging them cannot beat it); a VO step's yaw variance grows with
+// its turn; agreeing magnetometer readings outside the gate reset a wrong
+// yaw; and a fix that fits the prediction made without its frame's VO step
+// undoes that step instead of being rejected.
 //
 // Fixed-size Eigen only: no heap allocation at all.
 #pragma once
@@ -147,6 +153,7 @@ const char* ToString(FixDecision decision);
 class Tracker {
  public:
   static constexpr int kMaxStreak = 16;
+  static constexpr int kMaxMagStreak = 8;  // the largest mag_streak_reset
 
   Tracker(const TrackerOptions& options, const Mat3& body_from_cam);
 
@@ -219,7 +226,6 @@ class Tracker {
   double last_fix_t_s_ = 0;
   int rejected_streak_ = 0;
   double last_fix_chi2_ = 0;
-  static constexpr int kMaxMagStreak = 8;
   int mag_streak_ = 0;                      // gated-out magnetometer readings in a row
   double mag_streak_nu_[kMaxMagStreak] = {};  // their innovations (rad)
   // The rejected fixes of the current streak (a ring of the last kMaxStreak):

@@ -688,6 +688,25 @@ TEST(Tracker, StartingFixesMustAgreeWithGps) {
   }
 }
 
+// A track started level, looking north from (100, 200, 10): a fix there at
+// t = 0 and a second one 2 m ahead at t = 1.5 s, the VO having measured that
+// step (one VO unit per metre). Returns the starting pose.
+Pose StartLevelTrack(Tracker* tr, const Mat4& cov) {
+  Pose start;
+  start.world_from_cam = Eigen::AngleAxisd(-kPi / 2, Vec3::UnitX()).toRotationMatrix();  // looking north, level
+  start.position = Vec3(100, 200, 10);
+  tr->Predict(0, VoIncrement{});
+  tr->UpdateFix(start, cov);
+  Pose second = start;
+  second.position += start.world_from_cam * Vec3(0, 0, 2.0);
+  VoIncrement ahead;
+  ahead.rotation_valid = ahead.translation_valid = true;
+  ahead.cam2_in_cam1 = Vec3(0, 0, 2.0);
+  tr->Predict(1.5, ahead);
+  EXPECT_EQ(tr->UpdateFix(second, cov), FixDecision::kInitialised);
+  return start;
+}
+
 // Pitch and roll come from the last fix: their error tilts every VO step the
 // same way, so the height variance grows with the square of the distance
 // flown since the fix. Two tracks that differ only in the fix's rotation
@@ -701,21 +720,11 @@ TEST(Tracker, HeightVarianceGrowsWithTheDistanceFlownOnAPropagatedTilt) {
   const double step_m = 1.0;
   for (int t = 0; t < 2; ++t) {
     Tracker tr(o, BodyFromCamDefault());
-    Pose start;
-    start.world_from_cam = Eigen::AngleAxisd(-kPi / 2, Vec3::UnitX()).toRotationMatrix();  // looking north, level
-    start.position = Vec3(100, 200, 10);
     Mat4 cov = Mat4::Zero();
     cov(0, 0) = cov(1, 1) = cov(2, 2) = 0.01;
     cov(3, 3) = sigmas_deg[t] * sigmas_deg[t];
-    tr.Predict(0, VoIncrement{});
-    tr.UpdateFix(start, cov);
-    Pose second = start;
-    second.position += start.world_from_cam * Vec3(0, 0, 2.0);  // 2 m ahead: initialises
-    VoIncrement ahead;
-    ahead.rotation_valid = ahead.translation_valid = true;
-    ahead.cam2_in_cam1 = Vec3(0, 0, 2.0);
-    tr.Predict(1.5, ahead);
-    ASSERT_EQ(tr.UpdateFix(second, cov), FixDecision::kInitialised);
+    StartLevelTrack(&tr, cov);
+    ASSERT_TRUE(tr.tracking());
     const double before = tr.covariance()(2, 2);
     VoIncrement step;
     step.rotation_valid = step.translation_valid = true;
@@ -866,21 +875,11 @@ TEST(Tracker, YawVarianceGrowsWithTheTurn) {
   const double turn_deg[2] = {0.0, 15.0};
   for (int t = 0; t < 2; ++t) {
     Tracker tr(o, BodyFromCamDefault());
-    Pose start;
-    start.world_from_cam = Eigen::AngleAxisd(-kPi / 2, Vec3::UnitX()).toRotationMatrix();  // looking north, level
-    start.position = Vec3(100, 200, 10);
     Mat4 cov = Mat4::Zero();
     cov(0, 0) = cov(1, 1) = cov(2, 2) = 0.01;
     cov(3, 3) = 0.25;
-    tr.Predict(0, VoIncrement{});
-    tr.UpdateFix(start, cov);
-    Pose second = start;
-    second.position += start.world_from_cam * Vec3(0, 0, 2.0);
-    VoIncrement ahead;
-    ahead.rotation_valid = ahead.translation_valid = true;
-    ahead.cam2_in_cam1 = Vec3(0, 0, 2.0);
-    tr.Predict(1.5, ahead);
-    ASSERT_EQ(tr.UpdateFix(second, cov), FixDecision::kInitialised);
+    const Pose start = StartLevelTrack(&tr, cov);
+    ASSERT_TRUE(tr.tracking());
     const double before = tr.covariance()(3, 3);
     VoIncrement turn;
     turn.rotation_valid = true;

@@ -280,7 +280,7 @@ void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTi
   last_had_fix_ = record->status == PoseStatus::kOk && record->source == PoseSource::kGlobal && record->has_pose;
   last_decision_ = FixDecision::kPending;
   if (last_had_fix_) {
-    Vec3 gps;
+    Vec3 gps = Vec3::Zero();  // read only when have_gps
     const bool have_gps = GpsFixInWorld(geodesy_, frame, &gps);
     const Eigen::Vector2d gps_en = gps.head<2>();
     last_decision_ = tracker_.UpdateFix(record->world_from_cam, record->covariance, have_gps ? &gps_en : nullptr);

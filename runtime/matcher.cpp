@@ -5,6 +5,13 @@
 #include <cstring>
 #include <stdexcept>
 
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define MAVLOC_MATCHER_AVX512 1
+#else
+#define MAVLOC_MATCHER_AVX512 0
+#endif
+
 namespace mavloc {
 
 namespace {
@@ -137,6 +144,109 @@ void ScanPopcnt(const ScanArgs& s) { ScanGeneric(s); }
 bool CpuHasPopcnt() { return true; }  // e.g. AArch64: the builtin is one instruction (cnt)
 #endif
 
+
+#if MAVLOC_MATCHER_AVX512
+// ---- AVX-512 kernels (CPUs with VPOPCNTDQ: Ice Lake and later, Zen 4 and later) ----
+//
+// The scalar kernel above is branch bound, not popcount bound: whether a pair
+// passes the 64-bit prefilter is a coin that comes up a few % of the time, and
+// every miss costs a pipeline flush (perf put ~40% of its samples on the
+// instruction after that branch). Here eight queries, transposed to one
+// 64-bit lane each (QueryLanes), meet one database row at a time: the full
+// distance of all eight pairs in one popcount per word, the prefilter and the
+// "better than the fourth best" test as lane masks, and a branch only when a
+// lane actually enters its top four (rare once the top fours have filled). Same visiting order, same strict
+// comparisons: the matches are those of the scalar kernel, bit for bit
+// (test Matcher.SimdKernelAgreesWithThePortableOne).
+#define MAVLOC_AVX512_TARGET __attribute__((target("avx512f,avx512vpopcntdq,popcnt")))
+
+struct SimdScanArgs {
+  const uint64_t* lanes;  // QueryLanes: [group][word][8 lanes]
+  int groups, query_count;
+  const uint8_t* db;
+  int db_begin, db_end, db_stride, words;
+  int prefilter_bits;  // 0: off
+  int32_t* top;
+};
+
+template <int kWords>
+MAVLOC_AVX512_TARGET void ScanAvx512Kernel(const SimdScanArgs& s) {
+  const int n_words = kWords > 0 ? kWords : s.words;
+  const __m512i prefilter = _mm512_set1_epi64(s.prefilter_bits > 0 ? s.prefilter_bits : 64);
+  for (int g = 0; g < s.groups; ++g) {
+    const int q0 = 8 * g;
+    const int lanes_valid = std::min(8, s.query_count - q0);
+    const __mmask8 valid = static_cast<__mmask8>((1u << lanes_valid) - 1u);
+    const uint64_t* lg = s.lanes + static_cast<size_t>(g) * static_cast<size_t>(n_words) * 8;
+    __m512i qw[kWords > 0 ? kWords : 8];
+    for (int w = 0; w < n_words; ++w) qw[w] = _mm512_loadu_si512(lg + 8 * w);
+    alignas(64) int64_t worst_init[8];
+    for (int u = 0; u < 8; ++u) worst_init[u] = u < lanes_valid ? s.top[static_cast<size_t>(q0 + u) * 8 + 6] : 0;
+    __m512i worst = _mm512_load_si512(worst_init);
+    const uint8_t* row = s.db + static_cast<size_t>(s.db_begin) * s.db_stride;
+    for (int j = s.db_begin; j < s.db_end; ++j, row += s.db_stride) {
+      __m512i d = _mm512_popcnt_epi64(_mm512_xor_si512(qw[0], _mm512_set1_epi64(static_cast<long long>(Load64(row)))));
+      // No branch on the prefilter: with real ORB descriptors some lane of
+      // eight passes it in most rows, so the branch was a coin toss; the
+      // full distance of all eight costs less than its mispredictions.
+      const __mmask8 pass = _mm512_mask_cmple_epi64_mask(valid, d, prefilter);
+      for (int w = 1; w < n_words; ++w)
+        d = _mm512_add_epi64(
+            d, _mm512_popcnt_epi64(
+                   _mm512_xor_si512(qw[w], _mm512_set1_epi64(static_cast<long long>(Load64(row + 8 * w))))));
+      __mmask8 better = _mm512_mask_cmplt_epi64_mask(pass, d, worst);
+      if (!better) continue;
+      alignas(64) int64_t dist[8];
+      _mm512_store_si512(dist, d);
+      while (better) {
+        const int u = __builtin_ctz(better);
+        better = static_cast<__mmask8>(better & (better - 1));
+        int32_t* top = s.top + static_cast<size_t>(q0 + u) * 8;
+        InsertTop(top, static_cast<int32_t>(dist[u]), j);
+        worst_init[u] = top[6];
+      }
+      worst = _mm512_load_si512(worst_init);
+    }
+  }
+}
+
+MAVLOC_AVX512_TARGET void ScanAvx512(const SimdScanArgs& s) {
+  if (s.words == 4) ScanAvx512Kernel<4>(s);
+  else if (s.words == 8) ScanAvx512Kernel<8>(s);
+  else ScanAvx512Kernel<0>(s);
+}
+
+// MutualKernel over the transposed queries: eight distances per popcount.
+MAVLOC_AVX512_TARGET bool MutualAvx512(const uint64_t* lanes, int groups, int query_count, const uint8_t* row,
+                                       int words, int q, int d_best) {
+  __m512i rw[8];  // words <= 8 (Matcher uses this kernel only then)
+  for (int w = 0; w < words; ++w) rw[w] = _mm512_set1_epi64(static_cast<long long>(Load64(row + 8 * w)));
+  const __m512i best = _mm512_set1_epi64(d_best);
+  const __m512i q_vec = _mm512_set1_epi64(q);
+  const __m512i lane_index = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
+  for (int g = 0; g < groups; ++g) {
+    const int lanes_valid = std::min(8, query_count - 8 * g);
+    const __mmask8 valid = static_cast<__mmask8>((1u << lanes_valid) - 1u);
+    const uint64_t* lg = lanes + static_cast<size_t>(g) * static_cast<size_t>(words) * 8;
+    __m512i d = _mm512_setzero_si512();
+    for (int w = 0; w < words; ++w)
+      d = _mm512_add_epi64(d, _mm512_popcnt_epi64(_mm512_xor_si512(_mm512_loadu_si512(lg + 8 * w), rw[w])));
+    const __m512i q2 = _mm512_add_epi64(_mm512_set1_epi64(8 * g), lane_index);
+    const __mmask8 nearer = _mm512_mask_cmplt_epi64_mask(valid, d, best);
+    const __mmask8 tie_first =
+        _mm512_mask_cmplt_epi64_mask(_mm512_mask_cmpeq_epi64_mask(valid, d, best), q2, q_vec);
+    if (nearer | tie_first) return false;
+  }
+  return true;
+}
+
+bool CpuHasAvx512Popcount() {
+  return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vpopcntdq");
+}
+#else
+bool CpuHasAvx512Popcount() { return false; }
+#endif
+
 }  // namespace
 
 const char* MatchStatusName(MatchStatus status) {
@@ -166,6 +276,18 @@ Matcher::Matcher(const MatcherOptions& options) : options_(options) {
   if (!why.empty()) throw std::invalid_argument("MatcherOptions: " + why);
   hardware_popcount_ = CpuHasPopcnt();
   top_.resize(static_cast<size_t>(options.max_query) * kTop);
+  const int words = options.descriptor_bytes / 8;
+  simd_ = options.simd && words <= 8 && CpuHasAvx512Popcount();
+  if (simd_) query_lanes_.assign(static_cast<size_t>((options.max_query + 7) / 8) * static_cast<size_t>(words) * 8, 0);
+}
+
+void Matcher::TransposeQueries(const uint8_t* query, int query_count, int query_stride) {
+  const int words = options_.descriptor_bytes / 8;
+  for (int q = 0; q < query_count; ++q) {
+    const uint8_t* d = query + static_cast<size_t>(q) * static_cast<size_t>(query_stride);
+    uint64_t* lanes = &query_lanes_[static_cast<size_t>(q / 8) * static_cast<size_t>(words) * 8 + static_cast<size_t>(q % 8)];
+    for (int w = 0; w < words; ++w) lanes[8 * w] = Load64(d + 8 * w);
+  }
 }
 
 int Matcher::Distance(const uint8_t* a, const uint8_t* b) const {
@@ -189,10 +311,29 @@ bool Matcher::ScanCutout(const uint8_t* query, int query_count, int query_stride
   // Database blocks of ~16 KB stay in L1 while every query passes over them;
   // streaming the whole cutout per query would be memory bound.
   const int block = std::max(1, 16384 / cutout.stride_bytes);
+#if MAVLOC_MATCHER_AVX512
+  SimdScanArgs v;
+  v.lanes = query_lanes_.data();
+  v.groups = (query_count + 7) / 8;
+  v.query_count = query_count;
+  v.db = cutout.data;
+  v.db_stride = cutout.stride_bytes;
+  v.words = s.words;
+  v.prefilter_bits = s.prefilter_bits;
+  v.top = s.top;
+#endif
   for (int j0 = 0; j0 < cutout.count; j0 += block) {
     if (SteadyClock::now() > deadline) return false;
     s.db_begin = j0;
     s.db_end = std::min(cutout.count, j0 + block);
+#if MAVLOC_MATCHER_AVX512
+    if (simd_) {
+      v.db_begin = s.db_begin;
+      v.db_end = s.db_end;
+      ScanAvx512(v);
+      continue;
+    }
+#endif
     if (hardware_popcount_) ScanPopcnt(s);
     else ScanGeneric(s);
   }
@@ -211,6 +352,7 @@ MatchReport Matcher::Match(const uint8_t* query, int query_count, int query_stri
     return report;
   }
   const float same2 = options_.same_place_px * options_.same_place_px;
+  if (simd_) TransposeQueries(query, query_count, query_stride);
   for (int c = 0; c < cutout_count; ++c) {
     const DescriptorSpan& cut = cutouts[c];
     if (cut.count < 0 || cut.count > options_.max_db_per_cutout || cut.stride_bytes < options_.descriptor_bytes ||
@@ -252,9 +394,15 @@ MatchReport Matcher::Match(const uint8_t* query, int query_count, int query_stri
         // Reverse scan, only for matches that passed the ratio test.
         const uint8_t* row = cut.data + static_cast<size_t>(best) * static_cast<size_t>(cut.stride_bytes);
         const int words = options_.descriptor_bytes / 8;
-        const bool mutual =
-            hardware_popcount_ ? MutualPopcnt(query, query_count, query_stride, row, words, q, top[0].distance)
-                               : MutualGeneric(query, query_count, query_stride, row, words, q, top[0].distance);
+        bool mutual;
+#if MAVLOC_MATCHER_AVX512
+        if (simd_)
+          mutual = MutualAvx512(query_lanes_.data(), (query_count + 7) / 8, query_count, row, words, q, top[0].distance);
+        else
+#endif
+          mutual = hardware_popcount_
+                       ? MutualPopcnt(query, query_count, query_stride, row, words, q, top[0].distance)
+                       : MutualGeneric(query, query_count, query_stride, row, words, q, top[0].distance);
         if (!mutual) continue;
       }
       if (report.matches >= out_capacity) {

@@ -2,9 +2,10 @@
 // several database cutouts, read in place (the tile stores them contiguous,
 // 64-byte aligned, with a stride that is a multiple of 8 bytes, usually 64).
 //
-// Brute-force Hamming distance (with a 64-bit prefilter, see prefilter_bits) with 64-bit popcounts (the hardware popcount
-// instruction is used where the CPU has one, picked once at construction: no
-// -march=native needed), a ratio test against the best candidate at a
+// Brute-force Hamming distance (with a 64-bit prefilter, see prefilter_bits)
+// with 64-bit popcounts: eight pairs per instruction with AVX-512 VPOPCNTDQ,
+// else the scalar popcount instruction, else a portable one (picked once at
+// construction: no -march=native needed), a ratio test against the best candidate at a
 // *different place* of the cutout (view simulation stores the same physical
 // point several times; a plain second-best test would reject exactly the
 // points that were simulated well), and an optional mutual best check.
@@ -49,6 +50,9 @@ struct MatcherOptions {
   int prefilter_bits = 24;
   int max_query = 4096;            // capacities, fixed at construction
   int max_db_per_cutout = 32768;
+  // Use the AVX-512 kernel where the CPU has VPOPCNTDQ (same matches, ~5x
+  // faster); false: always the portable kernel (the tests compare the two).
+  bool simd = true;
   std::string Check() const;       // empty if valid, else the reason
 };
 
@@ -91,6 +95,10 @@ class Matcher {
   // Hamming distance of two descriptors over options().descriptor_bytes.
   int Distance(const uint8_t* a, const uint8_t* b) const;
 
+  // True if Match runs the AVX-512 kernel (options().simd, a CPU with
+  // VPOPCNTDQ, descriptors of at most 64 bytes).
+  bool uses_simd() const { return simd_; }
+
  private:
   static constexpr int kTop = 4;  // candidates kept per query for the "other place" test
   struct Candidate {
@@ -101,9 +109,15 @@ class Matcher {
   bool ScanCutout(const uint8_t* query, int query_count, int query_stride,
                   const DescriptorSpan& cutout, SteadyClock::time_point deadline);
 
+  // The queries transposed for the AVX-512 kernel: group g of 8 queries,
+  // word w, lane u at [(g * words + w) * 8 + u].
+  void TransposeQueries(const uint8_t* query, int query_count, int query_stride);
+
   MatcherOptions options_;
   bool hardware_popcount_ = false;
+  bool simd_ = false;
   std::vector<Candidate> top_;          // max_query * kTop
+  std::vector<uint64_t> query_lanes_;   // ceil(max_query / 8) * words * 8, when simd_
 };
 
 }  // namespace mavloc

@@ -585,6 +585,74 @@ TEST(Matcher, AgreesWithBruteForceReference) {
   }
 }
 
+TEST(Matcher, SimdKernelAgreesWithThePortableOne) {
+  // The AVX-512 kernel must return the portable kernel's matches exactly
+  // (same candidates, same ties, same prefilter), for ORB's 32 compared bytes
+  // and the odometry's 64, query counts that do not fill a group of eight,
+  // several cutouts, with and without the prefilter and the mutual check.
+  const uint64_t seed = TestSeed();
+  SCOPED_TRACE("seed " + std::to_string(seed) + " (replay with MAVLOC_TEST_SEED)");
+  std::mt19937_64 rng(seed);
+  MatcherOptions probe;
+  if (!Matcher(probe).uses_simd()) GTEST_SKIP() << "this CPU has no AVX-512 VPOPCNTDQ: only the portable kernel runs";
+  for (int bytes : {32, 64})
+    for (int prefilter : {0, 24})
+      for (bool mutual : {true, false}) {
+        const int nq = 301, ndb = 700, cutouts = 3, stride = 64;
+        std::vector<uint8_t> db = RandomDescriptors(ndb * cutouts, stride, &rng);
+        std::vector<uint8_t> q = RandomDescriptors(nq, stride, &rng);
+        std::vector<float> xy(2 * ndb * cutouts);
+        for (auto& v : xy) v = static_cast<float>(rng() % 640);
+        // Noisy copies (some with equal distances to two rows: ties) and
+        // exact duplicates among the queries (ties in the mutual check).
+        for (int i = 0; i < nq; ++i) {
+          if (i % 3 == 2) continue;
+          const int j = static_cast<int>(rng() % (ndb * cutouts));
+          std::copy_n(&db[static_cast<size_t>(j) * stride], bytes, &q[static_cast<size_t>(i) * stride]);
+          for (int flip = static_cast<int>(rng() % 30); flip > 0; --flip) {
+            const int bit = static_cast<int>(rng() % (8 * bytes));
+            q[static_cast<size_t>(i) * stride + bit / 8] ^= static_cast<uint8_t>(1u << (bit % 8));
+          }
+          if (i % 7 == 0 && i > 0) std::copy_n(&q[static_cast<size_t>(i - 1) * stride], stride, &q[static_cast<size_t>(i) * stride]);
+        }
+        std::vector<DescriptorSpan> spans;
+        for (int c = 0; c < cutouts; ++c)
+          spans.push_back({&db[static_cast<size_t>(c) * ndb * stride], ndb, stride, &xy[static_cast<size_t>(c) * ndb * 2]});
+        MatcherOptions mo;
+        mo.descriptor_bytes = bytes;
+        mo.max_distance_bits = 8 * bytes;
+        mo.prefilter_bits = prefilter;
+        mo.mutual_check = mutual;
+        mo.max_query = 320;
+        mo.max_db_per_cutout = ndb;
+        Matcher simd(mo);
+        mo.simd = false;
+        Matcher portable(mo);
+        ASSERT_TRUE(simd.uses_simd());
+        ASSERT_FALSE(portable.uses_simd());
+        std::vector<DescriptorMatch> a(4096), b(4096);
+        for (int count : {nq, 8, 5}) {
+          const MatchReport ra = simd.Match(q.data(), count, stride, spans.data(), cutouts, a.data(), 4096);
+          const MatchReport rb = portable.Match(q.data(), count, stride, spans.data(), cutouts, b.data(), 4096);
+          SCOPED_TRACE("bytes " + std::to_string(bytes) + " prefilter " + std::to_string(prefilter) + " mutual " +
+                       std::to_string(mutual) + " queries " + std::to_string(count));
+          ASSERT_EQ(ra.status, MatchStatus::kOk);
+          ASSERT_EQ(rb.status, MatchStatus::kOk);
+          ASSERT_EQ(ra.matches, rb.matches);
+          if (count == nq) {
+            EXPECT_GT(ra.matches, nq / 3);
+          }
+          for (int k = 0; k < ra.matches; ++k) {
+            EXPECT_EQ(a[k].query, b[k].query);
+            EXPECT_EQ(a[k].cutout, b[k].cutout);
+            EXPECT_EQ(a[k].db, b[k].db);
+            EXPECT_EQ(a[k].distance, b[k].distance);
+            EXPECT_EQ(a[k].second_distance, b[k].second_distance);
+          }
+        }
+      }
+}
+
 TEST(Matcher, SamePlaceDuplicatesDoNotFailTheRatioTest) {
   // The same point stored twice (two simulated views) at one place: a plain
   // second-best ratio test would reject it, the other-place test keeps it.

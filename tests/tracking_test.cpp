@@ -1070,11 +1070,15 @@ TEST(FrameOdometry, MotionAndConsistentStepLengthsWithoutAllocation) {
     const Vec3 c_true = a.world_from_cam.transpose() * (b.position - a.position);
     EXPECT_LT(AngleBetweenDeg(inc.cam2_in_cam1, c_true), 5.0) << k;
     step_lengths.push_back(inc.cam2_in_cam1.norm() / c_true.norm());  // VO units per metre
-    if (k >= 2) EXPECT_TRUE(vo.last_info().chain_kept) << k;
+    if (k >= 2) {
+      EXPECT_TRUE(vo.last_info().chain_kept) << k;
+    }
   }
   // One VO unit along the whole chain although the speed changes (three-view ratios).
   for (double l : step_lengths) EXPECT_NEAR(l / step_lengths.front(), 1.0, 0.10);
-  if (MAVLOC_COUNT_ALLOCATIONS) EXPECT_EQ(allocations, 0);
+  if (MAVLOC_COUNT_ALLOCATIONS) {
+    EXPECT_EQ(allocations, 0);
+  }
 }
 
 // ---- the pipeline stage: VO + filter rewriting the Localizer's records ------------------

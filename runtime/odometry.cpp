@@ -228,6 +228,7 @@ TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& p) {
   o.gate_chi2 = p.tracker_gate_chi2;
   o.max_rejected_streak = p.tracker_max_rejected_streak;
   o.gps_sigma_m = p.tracker_gps_sigma_m;
+  o.gps_height_sigma_m = p.tracker_gps_height_sigma_m;
   o.max_gap_s = p.tracker_max_gap_s;
   o.max_position_sigma_m = p.tracker_max_position_sigma_m;
   o.init_min_baseline_m = p.tracker_init_min_baseline_m;
@@ -282,8 +283,8 @@ void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTi
   if (last_had_fix_) {
     Vec3 gps = Vec3::Zero();  // read only when have_gps
     const bool have_gps = GpsFixInWorld(geodesy_, frame, &gps);
-    const Eigen::Vector2d gps_en = gps.head<2>();
-    last_decision_ = tracker_.UpdateFix(record->world_from_cam, record->covariance, have_gps ? &gps_en : nullptr);
+    if (!frame.gps_height_m) gps(2) = std::numeric_limits<double>::quiet_NaN();  // no height check then
+    last_decision_ = tracker_.UpdateFix(record->world_from_cam, record->covariance, have_gps ? &gps : nullptr);
   }
   if (frame.mag_yaw_deg) tracker_.UpdateMagnetometer(*frame.mag_yaw_deg);
   if (tracker_.tracking()) {

@@ -71,6 +71,7 @@ void VisitFields(P& p, F&& f) {
   f("tracker_gate_chi2", p.tracker_gate_chi2);
   f("tracker_max_rejected_streak", p.tracker_max_rejected_streak);
   f("tracker_gps_sigma_m", p.tracker_gps_sigma_m);
+  f("tracker_gps_height_sigma_m", p.tracker_gps_height_sigma_m);
   f("tracker_max_gap_s", p.tracker_max_gap_s);
   f("tracker_max_position_sigma_m", p.tracker_max_position_sigma_m);
   f("tracker_init_min_baseline_m", p.tracker_init_min_baseline_m);
@@ -218,6 +219,8 @@ std::string RuntimeProfile::Check() const {
     return Reason("tracker_max_rejected_streak", "must be in [1, 16]");
   if (!(tracker_gps_sigma_m >= 0) || !std::isfinite(tracker_gps_sigma_m))
     return Reason("tracker_gps_sigma_m", "must be >= 0 (0: GPS not used by the tracker)");
+  if (!(tracker_gps_height_sigma_m >= 0) || !std::isfinite(tracker_gps_height_sigma_m))
+    return Reason("tracker_gps_height_sigma_m", "must be >= 0 (0: no GPS height check)");
   if (!(tracker_max_gap_s > 0)) return Reason("tracker_max_gap_s", "must be > 0");
   if (!(tracker_max_position_sigma_m > 0)) return Reason("tracker_max_position_sigma_m", "must be > 0");
   if (!(tracker_init_min_baseline_m > 0)) return Reason("tracker_init_min_baseline_m", "must be > 0");

@@ -55,6 +55,8 @@ std::string TrackerOptions::Check() const {
     return "tracker max_rejected_streak must be in [1, " + std::to_string(Tracker::kMaxStreak) + "]";
   if (!(streak_agreement_chi2 > 0)) return "tracker streak_agreement_chi2 must be > 0";
   if (!(gps_sigma_m >= 0) || !std::isfinite(gps_sigma_m)) return "tracker gps_sigma_m must be >= 0";
+  if (!(gps_height_sigma_m >= 0) || !std::isfinite(gps_height_sigma_m))
+    return "tracker gps_height_sigma_m must be >= 0";
   if (!(gps_gate_chi2 > 0)) return "tracker gps_gate_chi2 must be > 0";
   if (!(max_gap_s > 0)) return "tracker max_gap_s must be > 0";
   if (!(max_position_sigma_m > 0)) return "tracker max_position_sigma_m must be > 0";
@@ -77,7 +79,7 @@ std::string TrackerOptions::Check() const {
 }
 
 Tracker::Tracker(const TrackerOptions& options, const Mat3& body_from_cam)
-    : o_(options), body_from_cam_(body_from_cam) {}
+    : o_(options), body_from_cam_(body_from_cam), height_check_(options.gps_height_sigma_m) {}
 
 Pose Tracker::world_from_cam() const {
   YawPitchRoll ypr;
@@ -112,9 +114,9 @@ void Tracker::CheckLoss() {
   if (!(eig.eigenvalues().maxCoeff() <= o_.max_position_sigma_m * o_.max_position_sigma_m)) Lose();
 }
 
-bool Tracker::InsideGpsGate(const Vec3& position, const Mat4& cov_rad, const Eigen::Vector2d* gps_en) const {
-  if (gps_en == nullptr || !(o_.gps_sigma_m > 0) || !gps_en->allFinite()) return true;
-  const Eigen::Vector2d d = position.head<2>() - *gps_en;
+bool Tracker::InsideGpsGate(const Vec3& position, const Mat4& cov_rad, const Vec3* gps_enu) const {
+  if (gps_enu == nullptr || !(o_.gps_sigma_m > 0) || !gps_enu->head<2>().allFinite()) return true;
+  const Eigen::Vector2d d = position.head<2>() - gps_enu->head<2>();
   const Eigen::Matrix2d S = cov_rad.topLeftCorner<2, 2>() + o_.gps_sigma_m * o_.gps_sigma_m * Eigen::Matrix2d::Identity();
   return d.dot(S.ldlt().solve(d)) <= o_.gps_gate_chi2;
 }
@@ -288,7 +290,53 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
   CheckLoss();
 }
 
-FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Eigen::Vector2d* gps_en) {
+double GpsHeightCheck::Median(const double* values, int n) const {
+  constexpr int kMax = kWindow > kResetStreak ? kWindow : kResetStreak;
+  double sorted[kMax];
+  n = std::clamp(n, 1, kMax);
+  std::copy(values, values + n, sorted);
+  std::sort(sorted, sorted + n);
+  return n % 2 == 1 ? sorted[n / 2] : 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]);
+}
+
+bool GpsHeightCheck::Check(double d, double fix_var_u) {
+  if (!(sigma_m_ > 0) || !std::isfinite(d)) return true;
+  bool pass = true;
+  if (count_ >= kMinSamples) {
+    const double gate = 3.0 * std::sqrt(sigma_m_ * sigma_m_ + std::max(0.0, fix_var_u));
+    pass = std::abs(d - Median(window_, count_)) <= gate;
+  }
+  if (!pass) {
+    failed_[failed_count_++] = d;
+    if (failed_count_ < kResetStreak) return false;
+    // A full run of failures: restart the window from it if it agrees with
+    // itself (each within 3 sigma of its median), else forget the oldest.
+    const double m = Median(failed_, failed_count_);
+    bool agree = true;
+    for (int i = 0; i < failed_count_; ++i) agree = agree && std::abs(failed_[i] - m) <= 3.0 * sigma_m_;
+    if (!agree) {
+      std::copy(failed_ + 1, failed_ + failed_count_, failed_);
+      --failed_count_;
+      return false;
+    }
+    count_ = 0;
+    next_ = 0;
+    for (int i = 0; i < failed_count_; ++i) {
+      window_[next_] = failed_[i];
+      next_ = (next_ + 1) % kWindow;
+      ++count_;
+    }
+    failed_count_ = 0;
+    return true;
+  }
+  failed_count_ = 0;
+  window_[next_] = d;
+  next_ = (next_ + 1) % kWindow;
+  count_ = std::min(count_ + 1, kWindow);
+  return true;
+}
+
+FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Vec3* gps_enu) {
   const Mat4 R = CovDegToRad(cov_deg);
   if (!PositiveDefinite(R) || !pose.position.allFinite() || !pose.world_from_cam.allFinite()) {
     last_fix_chi2_ = 0;
@@ -298,7 +346,12 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Eige
   const double yaw = DegToRad(ypr.yaw_deg);
   last_fix_chi2_ = 0;
 
-  if (state_ != TrackState::kTracking && !InsideGpsGate(pose.position, R, gps_en)) return FixDecision::kRejected;
+  if (gps_enu != nullptr && std::isfinite((*gps_enu)(2)) &&
+      !height_check_.Check((*gps_enu)(2) - pose.position(2), R(2, 2))) {
+    ++height_rejections_;
+    return FixDecision::kRejected;
+  }
+  if (state_ != TrackState::kTracking && !InsideGpsGate(pose.position, R, gps_enu)) return FixDecision::kRejected;
   if (state_ == TrackState::kWaiting) {
     if (have_scale_) {
       StartTrack(pose, R, scale_, scale_var_ * o_.reinit_scale_inflation * o_.reinit_scale_inflation);

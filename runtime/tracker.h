@@ -48,6 +48,9 @@
 // its turn; agreeing magnetometer readings outside the gate reset a wrong
 // yaw; and a fix that fits the prediction made without its frame's VO step
 // undoes that step instead of being rejected.
+// Session 6: a fix whose height disagrees with the GPS height's recent
+// offset (GpsHeightCheck) is rejected before the gate and cannot end a
+// track or start one.
 //
 // Fixed-size Eigen only: no heap allocation at all.
 #pragma once
@@ -73,6 +76,10 @@ struct TrackerOptions {
   // chi-square gate (2 dof, 99.73%); gps_sigma_m = 0: not used.
   double gps_sigma_m = 4.0;
   double gps_gate_chi2 = 11.83;
+  // GPS height check (GpsHeightCheck below): 1-sigma of the GPS height's
+  // change over a few seconds (its noise and wander, not its bias, which can
+  // be 10-20 m in a canyon); 0: not used.
+  double gps_height_sigma_m = 1.6;
   double max_gap_s = 30.0;           // no accepted fix for this long: lost
   double max_position_sigma_m = 10.0;  // largest 1-sigma axis above this: lost
   // Initialisation: two fixes at least this far apart, whose displacement
@@ -150,6 +157,41 @@ enum class FixDecision : uint8_t {
 };
 const char* ToString(FixDecision decision);
 
+// Catches vertical look-alikes: a facade's storeys matched one or more
+// floors off give a fix that is consistent in itself, often with many
+// inliers and a small covariance, but metres too high or low; a run of them
+// can out-vote a good track through the rejected-streak rule. The GPS height
+// is useless as an absolute height in a street canyon (10-20 m too high) but
+// its error wanders slowly, so "GPS height minus fix height" stays within a
+// few metres over a few seconds. A fix passes if that difference is within
+// 3 sigma (sigma_m with the fix's own height variance) of the median of the
+// last kWindow fixes that passed; the first kMinSamples fixes pass. If
+// kResetStreak fixes in a row fail and agree with each other, the reference
+// was wrong (or the GPS bias jumped): the window restarts from them.
+// Measured on zurich's six flights without tracking (docs/tracking.md):
+// 3 of 1035 good fixes fail, 18 of 29 fixes more than 2 m off in height do.
+class GpsHeightCheck {
+ public:
+  static constexpr int kWindow = 15;
+  static constexpr int kMinSamples = 5;
+  static constexpr int kResetStreak = 8;
+
+  explicit GpsHeightCheck(double sigma_m = 1.6) : sigma_m_(sigma_m) {}
+  // gps_minus_fix_m: the frame's GPS height minus the fix's U; fix_var_u: the
+  // fix's U variance (m^2). Records the value; false if the fix fails.
+  bool Check(double gps_minus_fix_m, double fix_var_u);
+  int samples() const { return count_; }
+
+ private:
+  double Median(const double* values, int n) const;  // n <= kResetStreak or kWindow
+  double sigma_m_;
+  double window_[kWindow] = {};  // ring of the passing fixes' differences
+  int count_ = 0;                // filled entries (<= kWindow)
+  int next_ = 0;
+  double failed_[kResetStreak] = {};  // the current run of failing fixes
+  int failed_count_ = 0;
+};
+
 class Tracker {
  public:
   static constexpr int kMaxStreak = 16;
@@ -161,9 +203,11 @@ class Tracker {
   void Predict(double t_s, const VoIncrement& vo);
   // A global fix at the current time (call after Predict of its frame).
   // enu_yaw_covariance in m^2, m*deg, deg^2 (DATASET.md poses.csv).
-  // gps_en (nullable): the frame's GPS fix (E, N), for the start gate.
+  // gps_enu (nullable): the frame's GPS fix in world coordinates, for the
+  // start gate (E, N) and the GPS height check (U). A fix failing the
+  // height check is rejected without counting toward a rejected streak.
   FixDecision UpdateFix(const Pose& world_from_cam, const Mat4& enu_yaw_covariance,
-                        const Eigen::Vector2d* gps_en = nullptr);
+                        const Vec3* gps_enu = nullptr);
   // Magnetometer body yaw in degrees; false if not tracking or gated out.
   bool UpdateMagnetometer(double mag_yaw_deg);
   // Forgets the track (keeps the scale memory).
@@ -188,13 +232,15 @@ class Tracker {
   double last_fix_chi2() const { return last_fix_chi2_; }
   // VO steps dropped because a fix contradicted them (undo_vo_on_rejected_fix).
   int vo_steps_undone() const { return vo_steps_undone_; }
+  // Fixes rejected by the GPS height check.
+  int height_rejections() const { return height_rejections_; }
 
  private:
   void StartTrack(const Pose& world_from_cam, const Mat4& cov_rad, double scale, double scale_var);
   void CheckLoss();
   // Raises the posterior's position and yaw variances to the model floor.
   void ApplyModelFloor();
-  bool InsideGpsGate(const Vec3& position, const Mat4& cov_rad, const Eigen::Vector2d* gps_en) const;
+  bool InsideGpsGate(const Vec3& position, const Mat4& cov_rad, const Vec3* gps_enu) const;
   // True when the last max_rejected_streak rejected fixes agree with each other.
   bool StreakAgrees() const;
 
@@ -215,6 +261,8 @@ class Tracker {
   bool can_undo_vo_ = false;       // the last Predict used VO and no fix came since
   PredictState before_vo_;         // the state before that Predict
   int vo_steps_undone_ = 0;
+  GpsHeightCheck height_check_;
+  int height_rejections_ = 0;
   TrackState state_ = TrackState::kWaiting;
   double t_s_ = 0;
   bool have_time_ = false;

@@ -630,6 +630,103 @@ TEST(Tracker, RejectedStreakLosesTheTrackAndReinitialises) {
   EXPECT_LT((tr.position() - fix.position).norm(), 1e-9);
 }
 
+// ---- the GPS height check ------------------------------------------------------
+
+// A canyon GPS height: a bias of 10-18 m, a slow wander (2 m, 60 s) and
+// 1.5 m of noise, as the synthetic sensor (tools/synth/sensors.h) and the
+// seed's flights. A run of fixes three storeys (10 m) low fails the check
+// every time; good fixes almost never; after the GPS bias jumps by 12 m
+// the check re-anchors within GpsHeightCheck::kResetStreak fixes.
+TEST(GpsHeightCheck, FailsStoreyShiftsAndReanchorsAfterABiasJump) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  GpsHeightCheck check(1.6);
+  const double bias = RandomUniform(rng, 10, 18);
+  const double a = std::exp(-0.5 / 60.0);  // AR(1) wander per 0.5 s
+  double wander = 0;
+  int good = 0, good_failed = 0, shifted_failed = 0, failed_after_jump = 0;
+  for (int k = 0; k < 400; ++k) {
+    wander = a * wander + 2.0 * std::sqrt(1 - a * a) * RandomGaussian(rng);
+    const double true_u = 420 + 5 * std::sin(0.01 * k);
+    const double gps_u = true_u + bias + (k >= 300 ? 12.0 : 0.0) + wander + 1.5 * RandomGaussian(rng);
+    const bool shifted = k >= 150 && k < 156;
+    const double fix_u = true_u + 0.3 * RandomGaussian(rng) - (shifted ? 10.0 : 0.0);
+    const bool pass = check.Check(gps_u - fix_u, 0.3 * 0.3);
+    if (shifted) shifted_failed += pass ? 0 : 1;
+    else if (k >= 300) failed_after_jump += pass ? 0 : 1;
+    else if (k >= GpsHeightCheck::kMinSamples) {
+      ++good;
+      good_failed += pass ? 0 : 1;
+    }
+  }
+  EXPECT_EQ(shifted_failed, 6);
+  EXPECT_LE(good_failed, good / 50) << "of " << good;
+  EXPECT_GE(failed_after_jump, GpsHeightCheck::kResetStreak - 1);
+  EXPECT_LE(failed_after_jump, GpsHeightCheck::kResetStreak + 2);
+  // Off: everything passes.
+  GpsHeightCheck off(0.0);
+  EXPECT_TRUE(off.Check(0, 0));
+  for (int k = 0; k < 10; ++k) EXPECT_TRUE(off.Check(k % 2 ? 0.0 : 30.0, 0));
+}
+
+// The failure it was made for (zurich flight_05, session 6): a good track,
+// then fixes of a facade matched three storeys off, which agree with each
+// other; without the height check four of them end the track and the next
+// restarts it 10 m low; with it they are rejected without ending it.
+TEST(Tracker, StoreyShiftedFixesDoNotEndATrackWhenGpsHeightsAreGiven) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  for (const bool height_check : {true, false}) {
+    uint64_t rng = seed;
+    TrackerOptions o;
+    if (!height_check) o.gps_height_sigma_m = 0;
+    const Flight f = MakeFlight(rng, 200);
+    Tracker tr(o, BodyFromCamDefault());
+    const double bias = 14.0;
+    auto gps_of = [&](size_t k) {
+      return Vec3(f.truth[k].position + Vec3(1.0 * RandomGaussian(rng), 1.0 * RandomGaussian(rng),
+                                             bias + 1.5 * RandomGaussian(rng)));
+    };
+    Mat4 cov;
+    size_t k = 0;
+    for (; k < 80; ++k) {
+      tr.Predict(f.t[k], k == 0 ? VoIncrement{} : NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+      const Vec3 gps = gps_of(k);
+      if (k % 4 == 0) tr.UpdateFix(NoisyFix(rng, f.truth[k], &cov), cov, &gps);
+    }
+    ASSERT_TRUE(tr.tracking());
+    // Fewer than kResetStreak in a row (that many would re-anchor the check:
+    // a GPS bias jump and a long run of look-alikes are not told apart).
+    const int shifted = GpsHeightCheck::kResetStreak - 1;
+    ASSERT_GT(shifted, o.max_rejected_streak);
+    int lost_after = 0;  // shifted fixes until the track was lost (0: never)
+    const int rejections_before = tr.height_rejections();  // a good fix may fail (3 sigma)
+    for (int i = 0; i < shifted; ++i, ++k) {
+      tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+      Pose fix = NoisyFix(rng, f.truth[k], &cov);
+      fix.position.z() -= 10.0;
+      const Vec3 gps = gps_of(k);
+      const FixDecision d = tr.UpdateFix(fix, cov, &gps);
+      if (height_check) {
+        EXPECT_EQ(d, FixDecision::kRejected) << i;
+      }
+      if (!tr.tracking() && lost_after == 0) lost_after = i + 1;
+    }
+    if (height_check) {
+      EXPECT_EQ(lost_after, 0);
+      // One may pass on a 3-sigma gate (GPS noise 1.5 m, fix 0.8 m): the
+      // tracker's gate then rejects it, and one rejection ends nothing.
+      EXPECT_GE(tr.height_rejections() - rejections_before, shifted - 1);
+      EXPECT_LT(std::abs(tr.position().z() - f.truth[k - 1].position.z()), 2.0);
+    } else {
+      EXPECT_EQ(lost_after, o.max_rejected_streak) << "the streak rule should have ended the track";
+      EXPECT_EQ(tr.height_rejections(), 0);
+      EXPECT_GT(std::abs(tr.position().z() - f.truth[k - 1].position.z()), 7.0) << "restarted from a shifted fix";
+    }
+  }
+}
+
 // Look-alike facades: confident wrong fixes, each somewhere else (another
 // building's copy of the facade). They disagree with each other, so they do
 // not end a track that VO carries, however many in a row; a right fix is
@@ -675,8 +772,8 @@ TEST(Tracker, StartingFixesMustAgreeWithGps) {
     Tracker tr(oo, BodyFromCamDefault());
     tr.Predict(f.t[0], VoIncrement{});
     const Pose fix = NoisyFix(rng, f.truth[0], &cov);
-    const Eigen::Vector2d far_gps = fix.position.head<2>() + Eigen::Vector2d(12, -16);
-    const Eigen::Vector2d near_gps = fix.position.head<2>() + Eigen::Vector2d(3, 0);
+    const Vec3 far_gps = fix.position + Vec3(12, -16, 15);
+    const Vec3 near_gps = fix.position + Vec3(3, 0, 15);
     EXPECT_EQ(tr.UpdateFix(fix, cov, &far_gps), gps_used ? FixDecision::kRejected : FixDecision::kPending);
     EXPECT_EQ(tr.state(), gps_used ? TrackState::kWaiting : TrackState::kInitialising);
     Tracker fresh(oo, BodyFromCamDefault());

@@ -707,12 +707,17 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
   out->lon_deg = llh.y();
   out->yaw_deg = BodyYawDeg(pose.world_from_cam, camera_.body_from_cam);
   out->covariance = cov;
-  has_prior_ = true;
-  prior_position_ = pose.position;
-  prior_t_s_ = frame.t_s;
-  prior_heading_deg_ = YawOfDirectionDeg(pose.world_from_cam.col(2));
+  SetPrior(pose, frame.t_s);
   clock.Lap(times, Stage::kOutput);
   finish(PoseStatus::kOk);
+}
+
+void Localizer::SetPrior(const Pose& pose, double t_s) {
+  if (!pose.position.allFinite() || !pose.world_from_cam.allFinite()) return;
+  has_prior_ = true;
+  prior_position_ = pose.position;
+  prior_t_s_ = t_s;
+  prior_heading_deg_ = YawOfDirectionDeg(pose.world_from_cam.col(2));
 }
 
 }  // namespace mavloc

@@ -143,6 +143,10 @@ class Localizer {
   static void PrepareRecord(PoseRecord* record);
   // Forgets the last pose (the next frame starts from GPS or global search).
   void ResetPrior() { has_prior_ = false; }
+  // Replaces the last pose as the next frame's prior (the tracker's fused
+  // pose at t_s: better than the last fix, which the tracker may have
+  // rejected as a look-alike, and there on frames without a fix).
+  void SetPrior(const Pose& world_from_cam, double t_s);
 
   const SolveInfo& last_info() const { return info_; }
   const PinholeCamera& undistorted() const { return undistorted_; }

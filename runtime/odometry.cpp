@@ -256,6 +256,7 @@ OdometryOptions OdometryOptionsFromProfile(const RuntimeProfile& p) {
 TrackingStage::TrackingStage(const RuntimeProfile& profile, const CameraInfo& camera,
                              const PinholeCamera& undistorted, const Geodesy& geodesy)
     : seed_(profile.seed),
+      feeds_prior_(profile.tracker_prior),
       geodesy_(geodesy),
       odometry_(profile.max_keypoints, undistorted, OdometryOptionsFromProfile(profile)),
       tracker_(TrackerOptionsFromProfile(profile), camera.body_from_cam) {}

@@ -134,9 +134,13 @@ class TrackingStage {
   const OdometryInfo& odometry_info() const { return odometry_.last_info(); }
   FixDecision last_fix_decision() const { return last_decision_; }
   bool last_had_fix() const { return last_had_fix_; }
+  // Profile tracker_prior: the pipeline hands the fused pose to the
+  // Localizer as the next frame's prior while tracking.
+  bool feeds_prior() const { return feeds_prior_; }
 
  private:
   uint64_t seed_;
+  bool feeds_prior_ = false;
   const Geodesy& geodesy_;
   FrameOdometry odometry_;
   Tracker tracker_;

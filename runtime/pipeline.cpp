@@ -25,7 +25,11 @@ class Emitter {
     StageTimes times = frame.times;
     if (tracking_) tracking_->RunOdometry(frame, &times);
     localizer_.Solve(frame, &record_, &times);
-    if (tracking_) tracking_->Fuse(frame, &record_, &times);
+    if (tracking_) {
+      tracking_->Fuse(frame, &record_, &times);
+      if (tracking_->feeds_prior() && tracking_->tracker().tracking())
+        localizer_.SetPrior(tracking_->tracker().world_from_cam(), frame.t_s);
+    }
     StageClock clock;
     if (sink_.Write(record_))
       ++stats_->rows_written;

@@ -72,6 +72,7 @@ void VisitFields(P& p, F&& f) {
   f("tracker_max_rejected_streak", p.tracker_max_rejected_streak);
   f("tracker_gps_sigma_m", p.tracker_gps_sigma_m);
   f("tracker_gps_height_sigma_m", p.tracker_gps_height_sigma_m);
+  f("tracker_prior", p.tracker_prior);
   f("tracker_max_gap_s", p.tracker_max_gap_s);
   f("tracker_max_position_sigma_m", p.tracker_max_position_sigma_m);
   f("tracker_init_min_baseline_m", p.tracker_init_min_baseline_m);

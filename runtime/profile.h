@@ -113,6 +113,7 @@ struct RuntimeProfile {
   double tracker_gate_chi2 = 16.25;      // a fix is accepted inside this Mahalanobis distance^2 (4 dof, 3 sigma)
   int tracker_max_rejected_streak = 4;   // this many rejected fixes in a row that agree with each other: track lost
   double tracker_gps_sigma_m = 4.0;      // GPS horizontal sigma per axis for the start gate; 0: GPS not used
+  bool tracker_prior = true;             // the fused pose is the next frame's candidate prior while tracking
   double tracker_gps_height_sigma_m = 1.6;  // GPS height check (runtime/tracker.h GpsHeightCheck); 0: off
   double tracker_max_gap_s = 30.0;       // no accepted fix for this long: track lost
   double tracker_max_position_sigma_m = 10.0;  // larger position 1-sigma: track lost

@@ -644,7 +644,8 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
   PoseRecord record;
   StageTimes times;
   uint64_t rng = seed;
-  MakeFrame(scene, DronePose(rng, 0), 1, rng, localizer.geodesy(), &f);
+  const Pose first_pose = DronePose(rng, 0);
+  MakeFrame(scene, first_pose, 1, rng, localizer.geodesy(), &f);
   f.bad = true;
   localizer.Solve(f, &record, &times);
   EXPECT_EQ(record.status, PoseStatus::kBadFrame);
@@ -660,6 +661,22 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
   localizer.Solve(f, &record, &times);
   EXPECT_EQ(record.status, PoseStatus::kNoCandidates);
   EXPECT_FALSE(record.has_pose);
+  // The tracker's pose handed over as the prior (SetPrior, profile
+  // tracker_prior): a frame without GPS, which has no candidates without a
+  // prior in this tile (no global index), is solved from the ones near it.
+  f.gps_lat_deg.reset();
+  f.gps_lon_deg.reset();
+  localizer.ResetPrior();
+  localizer.Solve(f, &record, &times);
+  EXPECT_EQ(record.status, PoseStatus::kNoCandidates);
+  Pose tracked = first_pose;
+  tracked.position = kOrigin + first_pose.position + Vec3(2, -1, 0.5);  // the scene is relative to kOrigin
+  localizer.SetPrior(tracked, f.t_s);
+  localizer.Solve(f, &record, &times);
+  EXPECT_EQ(localizer.last_info().prior, PriorKind::kLastPose);
+  EXPECT_EQ(record.status, PoseStatus::kOk) << ToString(record.status);
+  EXPECT_LT((record.world_from_cam.position - (kOrigin + first_pose.position)).norm(), 0.5);
+  localizer.ResetPrior();
   // Only outliers: no match.
   MakeFrame(scene, DronePose(rng, 0), 2, rng, localizer.geodesy(), &f);
   PreparedFrame noise(profile.max_keypoints);

@@ -74,6 +74,9 @@ tracker_gate_chi2: 16.25            # 4 dof, 3 sigma
 tracker_max_rejected_streak: 4      # agreeing rejected fixes in a row that end the track (1..16)
 tracker_gps_sigma_m: 4.0            # GPS gate for fixes that start a track; 0: GPS not used
 tracker_gps_height_sigma_m: 1.6     # GPS height check against vertical look-alikes; 0: off
+# while tracking, the fused pose is the next frame's candidate prior
+# (a comment after a true/false would be read as part of the value)
+tracker_prior: true
 tracker_max_gap_s: 30.0
 tracker_max_position_sigma_m: 10.0
 tracker_init_min_baseline_m: 1.5

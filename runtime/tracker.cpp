@@ -249,11 +249,14 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
     const double turn = o_.vo_turn_sigma * dyaw;
     Q(3, 3) += g.dot(vo.rotation_covariance * g) + vo_yaw * vo_yaw + turn * turn;
     // Pitch and roll take the rotation noise about the two other axes.
-    tilt_var_ += 0.5 * (vo.rotation_covariance.trace() - g.dot(vo.rotation_covariance * g)) + vo_yaw * vo_yaw;
+    // A turn's rotation error (vo_turn_sigma) is not only about the vertical.
+    tilt_var_ += 0.5 * (vo.rotation_covariance.trace() - g.dot(vo.rotation_covariance * g)) + vo_yaw * vo_yaw +
+                 turn * turn;
   } else {
     x_(3) = WrapRad(x_(3) + yaw_rate_rad_per_s_ * dt);
     const double r = DegToRad(o_.no_vo_yaw_rate_sigma_deg_per_s) * dt;
     Q(3, 3) += r * r;
+    tilt_var_ += r * r;  // without VO the attitude is unknown as fast: the next fix's tilt takes over
   }
   if (vo.translation_valid) {
     const Vec3 v = W * vo.cam2_in_cam1;  // world axes, VO units
@@ -425,10 +428,15 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Vec3
     P_ = IKH * P_ * IKH.transpose() + K * R * K.transpose();
     P_ = 0.5 * (P_ + P_.transpose());
     ApplyModelFloor();
-    // Pitch and roll are not filtered: the fix's are the best we have.
-    pitch_deg_ = ypr.pitch_deg;
-    roll_deg_ = ypr.roll_deg;
-    tilt_var_ = R(3, 3);
+    // Pitch and roll: the fix's and the VO-propagated ones averaged by
+    // their variances (the fix's yaw variance as proxy for its tilt's).
+    // Until session 6 the fix's simply replaced them, and one weak fix
+    // (59 inliers, 4 deg yaw sigma, 13 deg pitch error) set a wrong tilt
+    // that the VO then carried for 24 frames.
+    const double w = tilt_var_ / std::max(tilt_var_ + R(3, 3), 1e-18);
+    pitch_deg_ += w * WrapDeg180(ypr.pitch_deg - pitch_deg_);
+    roll_deg_ += w * WrapDeg180(ypr.roll_deg - roll_deg_);
+    tilt_var_ = std::max(tilt_var_ * (1.0 - w), 1e-12);
     tilt_distance_m_ = 0;
     rejected_streak_ = 0;
     last_fix_t_s_ = t_s_;

@@ -727,6 +727,36 @@ TEST(Tracker, StoreyShiftedFixesDoNotEndATrackWhenGpsHeightsAreGiven) {
   }
 }
 
+// Elevation of the optical axis (deg): the camera's pitch.
+double AxisElevationDeg(const Pose& p) { return RadToDeg(std::asin(p.world_from_cam.col(2).z())); }
+
+// A weak fix (4 deg yaw sigma) whose pitch is 12 deg wrong but whose position
+// and yaw pass the gate (zurich flight_00, session 6: a far plane of points)
+// moves the track's pitch by its weight only, not to its own; VO carried the
+// pitch well since the last fix.
+TEST(Tracker, AWeakFixDoesNotImposeItsTilt) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  const Flight f = MakeFlight(rng, 200);
+  Tracker tr(o, BodyFromCamDefault());
+  RunUntil(rng, f, 101, o, &tr);
+  ASSERT_TRUE(tr.tracking());
+  const size_t k = 101;
+  tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+  Mat4 cov;
+  Pose fix = NoisyFix(rng, f.truth[k], &cov);
+  cov(3, 3) = 4.0 * 4.0;
+  // 12 deg about the camera's x axis (right): the optical axis tilts up.
+  fix.world_from_cam = fix.world_from_cam * Eigen::AngleAxisd(DegToRad(12.0), Vec3::UnitX()).toRotationMatrix();
+  ASSERT_NEAR(AxisElevationDeg(fix) - AxisElevationDeg(f.truth[k]), 12.0, 0.5);
+  EXPECT_EQ(tr.UpdateFix(fix, cov), FixDecision::kAccepted);
+  // Replacing the tilt would leave 12 deg; the weight here is at most ~1/3
+  // (the VO's tilt variance after a few steps of turning against 16 deg^2).
+  EXPECT_LT(std::abs(AxisElevationDeg(tr.world_from_cam()) - AxisElevationDeg(f.truth[k])), 6.0);
+}
+
 // Look-alike facades: confident wrong fixes, each somewhere else (another
 // building's copy of the facade). They disagree with each other, so they do
 // not end a track that VO carries, however many in a row; a right fix is
@@ -753,7 +783,9 @@ TEST(Tracker, ScatteredWrongFixesDoNotEndTheTrack) {
   }
   tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
   EXPECT_EQ(tr.UpdateFix(NoisyFix(rng, f.truth[k], &cov), cov), FixDecision::kAccepted);
-  EXPECT_LT((tr.position() - f.truth[k].position).norm(), 1.5);
+  // Not dragged by the wrong fixes (8-20 m away): within the right fix's
+  // noise (0.6 / 0.8 m sigma, 1.17 m 3D RMS) and 12 frames of VO drift.
+  EXPECT_LT((tr.position() - f.truth[k].position).norm(), 2.0);
 }
 
 // A fix that would start a track must agree with the frame's GPS fix: 20 m

@@ -40,6 +40,8 @@ std::string OdometryOptions::Check() const {
   if (min_shared_points < 3) return "vo min_shared_points must be >= 3";
   if (!(max_step_ratio > 1)) return "vo max_step_ratio must be > 1";
   if (!(chain_break_relative_sigma >= 0)) return "vo chain_break_relative_sigma must be >= 0";
+  if (!(min_unchained_inlier_ratio >= 0 && min_unchained_inlier_ratio <= 1))
+    return "vo min_unchained_inlier_ratio must be in [0, 1]";
   const std::string r = relative.Check();
   return r.empty() ? r : "vo " + r;
 }
@@ -175,27 +177,37 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
         }
         const double step = previous_step_vo_ * ratio;
         info_.chain_kept = kept;
-        info_.step_ratio = step / previous_step_vo_;
-        vo.rotation_valid = true;
-        vo.translation_valid = true;
-        vo.cam2_from_cam1 = R;
-        const Vec3 c = -(R.transpose() * t);
-        vo.cam2_in_cam1 = step * c;
-        if (res.covariance_valid) {
-          vo.rotation_covariance = res.covariance.topLeftCorner<3, 3>();
-          vo.cam2_in_cam1_covariance = step * step * (R.transpose() * res.translation_covariance * R);
+        if (!kept && res.num_inliers < options_.min_unchained_inlier_ratio * m) {
+          // Neither the step nor its depths: vo stays invalid, and the next
+          // frame starts a new chain (depths_valid_next stays false). The
+          // motion before it stays the prior that resolves the next step's
+          // planar twin (without it, "turned little" picked the wrong twin
+          // in zurich flight_07's turn: 35 deg of yaw in three frames).
+          info_.distrusted = true;
+          motion_valid_next = previous_motion_valid_;
         } else {
-          const double r = DegToRad(0.5);
-          vo.rotation_covariance = r * r * Mat3::Identity();
-          vo.cam2_in_cam1_covariance = 0.01 * step * step * Mat3::Identity();
+          info_.step_ratio = step / previous_step_vo_;
+          vo.rotation_valid = true;
+          vo.translation_valid = true;
+          vo.cam2_from_cam1 = R;
+          const Vec3 c = -(R.transpose() * t);
+          vo.cam2_in_cam1 = step * c;
+          if (res.covariance_valid) {
+            vo.rotation_covariance = res.covariance.topLeftCorner<3, 3>();
+            vo.cam2_in_cam1_covariance = step * step * (R.transpose() * res.translation_covariance * R);
+          } else {
+            const double r = DegToRad(0.5);
+            vo.rotation_covariance = r * r * Mat3::Identity();
+            vo.cam2_in_cam1_covariance = 0.01 * step * step * Mat3::Identity();
+          }
+          vo.scale_relative_variance = rel_var;
+          previous_step_vo_ = step;
+          previous_step_dt_s_ = dt;
+          depths_valid_next = true;
+          motion_valid_next = true;
+          previous_motion_ = res.motion;
+          previous_translation_var_ = res.covariance_valid ? res.translation_covariance.trace() : 0.01;
         }
-        vo.scale_relative_variance = rel_var;
-        previous_step_vo_ = step;
-        previous_step_dt_s_ = dt;
-        depths_valid_next = true;
-        motion_valid_next = true;
-        previous_motion_ = res.motion;
-        previous_translation_var_ = res.covariance_valid ? res.translation_covariance.trace() : 0.01;
       } else if (res.status == RelativePoseStatus::kNoParallax) {
         vo.rotation_valid = true;
         vo.cam2_from_cam1 = res.motion.rotation;

@@ -58,6 +58,12 @@ struct OdometryOptions {
   double chain_break_relative_sigma = 0.3;  // step-length uncertainty when carried over
   double ratio_floor_sigma = 0.05;   // relative, added to the three-view ratio's own spread
   double speed_change_sigma = 0.2;   // relative speed change between consecutive steps (prior)
+  // A step without a three-view scale (chain broken) whose five-point
+  // RANSAC kept fewer than this share of the matches is not trusted at all
+  // (the tracker predicts it by constant velocity and yaw rate): on
+  // zurich's six flights such steps (6 of 290 tracked ones) were off by
+  // 1.7 m median, against 0.1-0.2 m for the others.
+  double min_unchained_inlier_ratio = 0.8;
 
   std::string Check() const;
 };
@@ -70,6 +76,7 @@ struct OdometryInfo {
   bool chain_kept = false;
   double step_ratio = 1;  // this step's length / the previous step's
   bool ambiguous = false; // planar twin found (resolved by the prior motion)
+  bool distrusted = false; // estimated, but not passed on (min_unchained_inlier_ratio)
   RelativePoseStatus status = RelativePoseStatus::kFailed;
 };
 

@@ -57,7 +57,7 @@ class Emitter {
         const OdometryInfo& vo = tracking_->odometry_info();
         const Tracker& tr = tracking_->tracker();
         std::fprintf(stderr, "  vo: %s%s matches=%d inliers=%d shared=%d chain=%d step_ratio=%.3f; track: %s%s%s scale=%.3f\n",
-                     ToString(vo.status), vo.ambiguous ? " (planar, resolved)" : "", vo.matches, vo.inliers, vo.shared_points, vo.chain_kept ? 1 : 0,
+                     ToString(vo.status), vo.distrusted ? " (distrusted)" : vo.ambiguous ? " (planar, resolved)" : "", vo.matches, vo.inliers, vo.shared_points, vo.chain_kept ? 1 : 0,
                      vo.step_ratio, ToString(tr.state()), tracking_->last_had_fix() ? " fix=" : "",
                      tracking_->last_had_fix() ? ToString(tracking_->last_fix_decision()) : "", tr.scale());
       }

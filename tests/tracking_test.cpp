@@ -1210,6 +1210,52 @@ TEST(FrameOdometry, MotionAndConsistentStepLengthsWithoutAllocation) {
   }
 }
 
+// A step without a three-view scale (here the first, which has none) whose
+// five-point RANSAC keeps under min_unchained_inlier_ratio of the matches is
+// not passed on: 40% of the second frame's keypoints moved at random (their
+// descriptors kept, so they still match) make it distrusted; the clean frame,
+// or the rule off, give a valid step.
+TEST(FrameOdometry, AnUnchainedStepWithFewInliersIsNotTrusted) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  PinholeCamera K;
+  K.width = 640;
+  K.height = 360;
+  K.fx = K.fy = 558;
+  K.cx = 319.5;
+  K.cy = 179.5;
+  for (const bool scrambled : {false, true})
+    for (const double min_ratio : {0.8, 0.0}) {
+      uint64_t rng = seed;
+      const FeatureWorld world = MakeFeatureWorld(rng);
+      OdometryOptions o;
+      o.min_unchained_inlier_ratio = min_ratio;
+      FrameOdometry vo(1500, K, o);
+      FeatureSet first(1500), second(1500), moved(1500);
+      FillFeatures(rng, world, CameraAt(0), K, &first);
+      FillFeatures(rng, world, CameraAt(1), K, &second);
+      vo.Process(first, 0.0, SteadyTime::max(), rng);
+      moved.Clear(second.type());
+      for (int i = 0; i < second.size(); ++i) {
+        Keypoint kp = second.keypoints()[i];
+        if (scrambled && RandomUniform(rng, 0, 1) < 0.4) {
+          kp.x = static_cast<float>(RandomUniform(rng, 0, 639));
+          kp.y = static_cast<float>(RandomUniform(rng, 0, 359));
+        }
+        moved.Push(kp, second.descriptor(i), 32);
+      }
+      const VoIncrement inc = vo.Process(moved, 0.5, SteadyTime::max(), rng);
+      const OdometryInfo& info = vo.last_info();
+      SCOPED_TRACE(std::string(scrambled ? "scrambled" : "clean") + " min ratio " + std::to_string(min_ratio));
+      ASSERT_EQ(info.status, RelativePoseStatus::kOk);
+      EXPECT_FALSE(info.chain_kept);
+      const bool distrust = scrambled && min_ratio > 0;
+      EXPECT_EQ(info.distrusted, distrust) << info.inliers << " of " << info.matches;
+      EXPECT_EQ(inc.translation_valid, !distrust);
+      EXPECT_EQ(inc.rotation_valid, !distrust);
+    }
+}
+
 // ---- the pipeline stage: VO + filter rewriting the Localizer's records ------------------
 
 // Frames of the FeatureWorld flight through TrackingStage, with a "fix" from

@@ -2,7 +2,7 @@
 # Benchmarks of issue 6, end to end, and BENCHMARKS.md regenerated from them.
 #   tools/bench.sh [--preset tiny|small|zurich] [--out DIR] [--trials N]
 #                  [--no-solvers] [--no-peers] [--no-colmap] [--seed-max-frames N]
-#                  [--reuse-peers] [--report-only]
+#                  [--reuse-peers] [--report-only] [--repeats N]
 # Builds with -DMAVLOC_BENCHMARKS=ON into build-bench/ (MAVLOC_BENCH_BUILD_DIR
 # overrides), synthesizes and builds the preset under DIR (default out/bench)
 # if missing, runs every mavloc-bench subcommand pinned to cores 0,1
@@ -10,7 +10,8 @@
 # tools/colmap_peer.sh + colmap), writes the tables to DIR/tables_<preset>/
 # and regenerates BENCHMARKS.md at the repo root from every preset's tables
 # found under DIR (--report-only: only that; --reuse-peers: keep the peers'
-# poses.csv of an earlier run of this preset instead of running them again). docs/benchmarks.md explains the
+# poses.csv of an earlier run of this preset instead of running them again;
+# --repeats N: each runtime configuration run N times, alternated). docs/benchmarks.md explains the
 # tables; tools/bench/notes.md (hand-written: why a target is missed and what
 # would close it) is copied into BENCHMARKS.md.
 set -euo pipefail
@@ -36,6 +37,7 @@ while [ $# -gt 0 ]; do
     --report-only) REPORT_ONLY=1; shift ;;
     --reuse-peers) REUSE_PEERS=1; shift ;;
     --seed-max-frames) SEED_MAX_FRAMES="$2"; shift 2 ;;
+    --repeats) REPEATS="$2"; shift 2 ;;
     -h|--help) sed -n 2,17p "$0"; exit 0 ;;
     *) echo "bench: unknown option $1" >&2; exit 2 ;;
   esac
@@ -93,7 +95,8 @@ if [ "$SOLVERS" = 1 ]; then
     >"$OUT/tables_solvers/run.txt"
 fi
 echo "bench: runtime on $PRESET/$FLIGHT"
-"${PIN[@]}" "$BIN/mavloc-bench" runtime --db "$TILE" --flight "$DATA/flights/$FLIGHT" --dataset "$DATA" --out "$TABLES" >/dev/null
+"${PIN[@]}" "$BIN/mavloc-bench" runtime --db "$TILE" --flight "$DATA/flights/$FLIGHT" --dataset "$DATA" --out "$TABLES" \
+  --repeats "${REPEATS:-1}" >/dev/null
 echo "bench: builder"
 "${PIN[@]}" "$BIN/mavloc-bench" builder --work "$WORK" --db "$TILE" --out "$TABLES" >/dev/null
 

@@ -178,6 +178,7 @@ MatcherOptions MakeMatcherOptions(const RuntimeProfile& p, int compared_bytes) {
   o.descriptor_bytes = compared_bytes;
   o.ratio = p.match_ratio;
   o.mutual_check = p.match_mutual;
+  o.kernel = MatcherKernelFromName(p.match_kernel);
   o.max_distance_bits = p.match_max_distance_bits;
   o.max_query = p.max_keypoints;
   o.max_db_per_cutout = p.max_db_features_per_cutout;

@@ -243,11 +243,138 @@ MAVLOC_AVX512_TARGET bool MutualAvx512(const uint64_t* lanes, int groups, int qu
 bool CpuHasAvx512Popcount() {
   return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vpopcntdq");
 }
+
+// ---- AVX2 kernel (Haswell, Zen 1-3, and the Intel cores without AVX-512) ----
+//
+// The same layout and visiting order as the AVX-512 kernel, the eight lanes
+// as two 256-bit halves; AVX2 has no popcount instruction, so each byte's
+// bits are counted by two 16-entry table lookups (PSHUFB on the nibbles)
+// and the bytes summed per 64-bit lane by PSADBW: about 2.5 instructions
+// per pair and word instead of 1.
+#define MAVLOC_AVX2_TARGET __attribute__((target("avx2,popcnt")))
+
+MAVLOC_AVX2_TARGET inline __m256i ByteCounts(__m256i x) {
+  const __m256i table = _mm256_setr_epi8(0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4,
+                                         0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4);
+  const __m256i low = _mm256_set1_epi8(0x0f);
+  const __m256i lo = _mm256_shuffle_epi8(table, _mm256_and_si256(x, low));
+  const __m256i hi = _mm256_shuffle_epi8(table, _mm256_and_si256(_mm256_srli_epi16(x, 4), low));
+  return _mm256_add_epi8(lo, hi);
+}
+
+// Four 64-bit lane distances from byte counts (each byte <= 8 * words <= 64).
+MAVLOC_AVX2_TARGET inline __m256i LaneSums(__m256i byte_counts) {
+  return _mm256_sad_epu8(byte_counts, _mm256_setzero_si256());
+}
+
+// Lane mask (bit u for lane u of 4) of a 64-bit compare result.
+MAVLOC_AVX2_TARGET inline int LaneMask(__m256i cmp) { return _mm256_movemask_pd(_mm256_castsi256_pd(cmp)); }
+
+template <int kWords>
+MAVLOC_AVX2_TARGET void ScanAvx2Kernel(const SimdScanArgs& s) {
+  const int n_words = kWords > 0 ? kWords : s.words;
+  // a <= p as !(a > p); distances and thresholds are small non-negative ints.
+  const __m256i prefilter = _mm256_set1_epi64x(s.prefilter_bits > 0 ? s.prefilter_bits : 64);
+  for (int g = 0; g < s.groups; ++g) {
+    const int q0 = 8 * g;
+    const int lanes_valid = std::min(8, s.query_count - q0);
+    const int valid = (1 << lanes_valid) - 1;
+    const uint64_t* lg = s.lanes + static_cast<size_t>(g) * static_cast<size_t>(n_words) * 8;
+    __m256i qa[kWords > 0 ? kWords : 8], qb[kWords > 0 ? kWords : 8];
+    for (int w = 0; w < n_words; ++w) {
+      qa[w] = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(lg + 8 * w));
+      qb[w] = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(lg + 8 * w + 4));
+    }
+    alignas(32) int64_t worst_init[8];
+    for (int u = 0; u < 8; ++u) worst_init[u] = u < lanes_valid ? s.top[static_cast<size_t>(q0 + u) * 8 + 6] : 0;
+    __m256i worst_a = _mm256_load_si256(reinterpret_cast<const __m256i*>(worst_init));
+    __m256i worst_b = _mm256_load_si256(reinterpret_cast<const __m256i*>(worst_init + 4));
+    const uint8_t* row = s.db + static_cast<size_t>(s.db_begin) * s.db_stride;
+    for (int j = s.db_begin; j < s.db_end; ++j, row += s.db_stride) {
+      __m256i r = _mm256_set1_epi64x(static_cast<long long>(Load64(row)));
+      __m256i ca = ByteCounts(_mm256_xor_si256(qa[0], r));
+      __m256i cb = ByteCounts(_mm256_xor_si256(qb[0], r));
+      const int pass = ~(LaneMask(_mm256_cmpgt_epi64(LaneSums(ca), prefilter)) |
+                         (LaneMask(_mm256_cmpgt_epi64(LaneSums(cb), prefilter)) << 4)) & valid;
+      for (int w = 1; w < n_words; ++w) {
+        r = _mm256_set1_epi64x(static_cast<long long>(Load64(row + 8 * w)));
+        ca = _mm256_add_epi8(ca, ByteCounts(_mm256_xor_si256(qa[w], r)));
+        cb = _mm256_add_epi8(cb, ByteCounts(_mm256_xor_si256(qb[w], r)));
+      }
+      const __m256i da = LaneSums(ca), db = LaneSums(cb);
+      int better = (LaneMask(_mm256_cmpgt_epi64(worst_a, da)) | (LaneMask(_mm256_cmpgt_epi64(worst_b, db)) << 4)) & pass;
+      if (!better) continue;
+      alignas(32) int64_t dist[8];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(dist), da);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(dist + 4), db);
+      while (better) {
+        const int u = __builtin_ctz(static_cast<unsigned>(better));
+        better &= better - 1;
+        int32_t* top = s.top + static_cast<size_t>(q0 + u) * 8;
+        InsertTop(top, static_cast<int32_t>(dist[u]), j);
+        worst_init[u] = top[6];
+      }
+      worst_a = _mm256_load_si256(reinterpret_cast<const __m256i*>(worst_init));
+      worst_b = _mm256_load_si256(reinterpret_cast<const __m256i*>(worst_init + 4));
+    }
+  }
+}
+
+MAVLOC_AVX2_TARGET void ScanAvx2(const SimdScanArgs& s) {
+  if (s.words == 4) ScanAvx2Kernel<4>(s);
+  else if (s.words == 8) ScanAvx2Kernel<8>(s);
+  else ScanAvx2Kernel<0>(s);
+}
+
+MAVLOC_AVX2_TARGET bool MutualAvx2(const uint64_t* lanes, int groups, int query_count, const uint8_t* row, int words,
+                                   int q, int d_best) {
+  __m256i rw[8];
+  for (int w = 0; w < words; ++w) rw[w] = _mm256_set1_epi64x(static_cast<long long>(Load64(row + 8 * w)));
+  const __m256i best = _mm256_set1_epi64x(d_best);
+  for (int g = 0; g < groups; ++g) {
+    const int lanes_valid = std::min(8, query_count - 8 * g);
+    const int valid = (1 << lanes_valid) - 1;
+    const uint64_t* lg = lanes + static_cast<size_t>(g) * static_cast<size_t>(words) * 8;
+    __m256i ca = _mm256_setzero_si256(), cb = _mm256_setzero_si256();
+    for (int w = 0; w < words; ++w) {
+      ca = _mm256_add_epi8(ca, ByteCounts(_mm256_xor_si256(
+                                   _mm256_loadu_si256(reinterpret_cast<const __m256i*>(lg + 8 * w)), rw[w])));
+      cb = _mm256_add_epi8(cb, ByteCounts(_mm256_xor_si256(
+                                   _mm256_loadu_si256(reinterpret_cast<const __m256i*>(lg + 8 * w + 4)), rw[w])));
+    }
+    const __m256i da = LaneSums(ca), db = LaneSums(cb);
+    const int nearer = (LaneMask(_mm256_cmpgt_epi64(best, da)) | (LaneMask(_mm256_cmpgt_epi64(best, db)) << 4)) & valid;
+    const int equal = (LaneMask(_mm256_cmpeq_epi64(best, da)) | (LaneMask(_mm256_cmpeq_epi64(best, db)) << 4)) & valid;
+    // Ties go to the lower query index: lanes of this group below q.
+    const int below = q - 8 * g >= 8 ? 0xff : q - 8 * g <= 0 ? 0 : (1 << (q - 8 * g)) - 1;
+    if (nearer | (equal & below)) return false;
+  }
+  return true;
+}
+
+bool CpuHasAvx2() { return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("popcnt"); }
 #else
 bool CpuHasAvx512Popcount() { return false; }
+bool CpuHasAvx2() { return false; }
 #endif
 
 }  // namespace
+
+const char* MatcherKernelName(MatcherKernel kernel) {
+  switch (kernel) {
+    case MatcherKernel::kBest: return "best";
+    case MatcherKernel::kAvx512: return "avx512";
+    case MatcherKernel::kAvx2: return "avx2";
+    case MatcherKernel::kPortable: return "portable";
+  }
+  return "unknown";
+}
+
+MatcherKernel MatcherKernelFromName(const std::string& name) {
+  for (const MatcherKernel k : {MatcherKernel::kAvx512, MatcherKernel::kAvx2, MatcherKernel::kPortable})
+    if (name == MatcherKernelName(k)) return k;
+  return MatcherKernel::kBest;
+}
 
 const char* MatchStatusName(MatchStatus status) {
   switch (status) {
@@ -277,7 +404,12 @@ Matcher::Matcher(const MatcherOptions& options) : options_(options) {
   hardware_popcount_ = CpuHasPopcnt();
   top_.resize(static_cast<size_t>(options.max_query) * kTop);
   const int words = options.descriptor_bytes / 8;
-  simd_ = options.simd && words <= 8 && CpuHasAvx512Popcount();
+  if (words <= 8 && options.kernel != MatcherKernel::kPortable) {
+    if (options.kernel == MatcherKernel::kBest && CpuHasAvx512Popcount()) kernel_ = MatcherKernel::kAvx512;
+    else if (options.kernel != MatcherKernel::kAvx512 && CpuHasAvx2()) kernel_ = MatcherKernel::kAvx2;
+    else if (options.kernel == MatcherKernel::kAvx512 && CpuHasAvx512Popcount()) kernel_ = MatcherKernel::kAvx512;
+  }
+  simd_ = kernel_ != MatcherKernel::kPortable;
   if (simd_) query_lanes_.assign(static_cast<size_t>((options.max_query + 7) / 8) * static_cast<size_t>(words) * 8, 0);
 }
 
@@ -330,7 +462,8 @@ bool Matcher::ScanCutout(const uint8_t* query, int query_count, int query_stride
     if (simd_) {
       v.db_begin = s.db_begin;
       v.db_end = s.db_end;
-      ScanAvx512(v);
+      if (kernel_ == MatcherKernel::kAvx512) ScanAvx512(v);
+      else ScanAvx2(v);
       continue;
     }
 #endif
@@ -397,7 +530,11 @@ MatchReport Matcher::Match(const uint8_t* query, int query_count, int query_stri
         bool mutual;
 #if MAVLOC_MATCHER_AVX512
         if (simd_)
-          mutual = MutualAvx512(query_lanes_.data(), (query_count + 7) / 8, query_count, row, words, q, top[0].distance);
+          mutual = kernel_ == MatcherKernel::kAvx512
+                       ? MutualAvx512(query_lanes_.data(), (query_count + 7) / 8, query_count, row, words, q,
+                                      top[0].distance)
+                       : MutualAvx2(query_lanes_.data(), (query_count + 7) / 8, query_count, row, words, q,
+                                    top[0].distance);
         else
 #endif
           mutual = hardware_popcount_

@@ -4,8 +4,8 @@
 //
 // Brute-force Hamming distance (with a 64-bit prefilter, see prefilter_bits)
 // with 64-bit popcounts: eight pairs per instruction with AVX-512 VPOPCNTDQ,
-// else the scalar popcount instruction, else a portable one (picked once at
-// construction: no -march=native needed), a ratio test against the best candidate at a
+// else eight pairs per row with AVX2, else the scalar popcount instruction
+// (picked once at construction: no -march=native needed), a ratio test against the best candidate at a
 // *different place* of the cutout (view simulation stores the same physical
 // point several times; a plain second-best test would reject exactly the
 // points that were simulated well), and an optional mutual best check.
@@ -36,6 +36,17 @@ struct DescriptorSpan {
   const float* xy = nullptr;
 };
 
+// The distance kernels; all return the same matches (tests compare them).
+enum class MatcherKernel : uint8_t {
+  kBest = 0,   // AVX-512 VPOPCNTDQ, else AVX2, else portable: what the CPU has
+  kAvx512,     // eight pairs per VPOPCNTQ (Ice Lake, Zen 4 and later)
+  kAvx2,       // eight pairs per row in two halves, nibble-table popcounts (Haswell, Zen 1-3)
+  kPortable,   // scalar POPCNT where the CPU has it (any CPU)
+};
+const char* MatcherKernelName(MatcherKernel kernel);
+// From its name ("best", "avx512", "avx2", "portable"); kBest if unknown.
+MatcherKernel MatcherKernelFromName(const std::string& name);
+
 struct MatcherOptions {
   int descriptor_bytes = 32;       // bytes compared (32 ORB, 64 for AKAZE padded); multiple of 8
   float ratio = 0.9f;              // keep if best < ratio * second best (elsewhere); 0.9 measured best (docs/matcher.md)
@@ -50,9 +61,9 @@ struct MatcherOptions {
   int prefilter_bits = 24;
   int max_query = 4096;            // capacities, fixed at construction
   int max_db_per_cutout = 32768;
-  // Use the AVX-512 kernel where the CPU has VPOPCNTDQ (same matches, ~5x
-  // faster); false: always the portable kernel (the tests compare the two).
-  bool simd = true;
+  // kBest: the fastest kernel the CPU has. A kernel the CPU lacks falls back
+  // to the next one down (kAvx512 -> kAvx2 -> kPortable).
+  MatcherKernel kernel = MatcherKernel::kBest;
   std::string Check() const;       // empty if valid, else the reason
 };
 
@@ -95,9 +106,9 @@ class Matcher {
   // Hamming distance of two descriptors over options().descriptor_bytes.
   int Distance(const uint8_t* a, const uint8_t* b) const;
 
-  // True if Match runs the AVX-512 kernel (options().simd, a CPU with
-  // VPOPCNTDQ, descriptors of at most 64 bytes).
-  bool uses_simd() const { return simd_; }
+  // The kernel Match runs (never kBest): the SIMD ones need descriptors of
+  // at most 64 bytes and the CPU's support.
+  MatcherKernel kernel() const { return kernel_; }
 
  private:
   static constexpr int kTop = 4;  // candidates kept per query for the "other place" test
@@ -115,7 +126,8 @@ class Matcher {
 
   MatcherOptions options_;
   bool hardware_popcount_ = false;
-  bool simd_ = false;
+  bool simd_ = false;                   // kernel_ is kAvx512 or kAvx2
+  MatcherKernel kernel_ = MatcherKernel::kPortable;
   std::vector<Candidate> top_;          // max_query * kTop
   std::vector<uint64_t> query_lanes_;   // ceil(max_query / 8) * words * 8, when simd_
 };

@@ -20,6 +20,7 @@ uint64_t OdometrySeed(uint64_t seed, long long frame_id) {
 
 MatcherOptions OdometryMatcherOptions(const OdometryOptions& o, int capacity) {
   MatcherOptions m;
+  m.kernel = o.match_kernel;
   m.descriptor_bytes = kDescriptorStrideBytes;  // padding is zero on both sides: any feature type
   m.ratio = o.match_ratio;
   m.mutual_check = true;
@@ -253,6 +254,7 @@ TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& p) {
 
 OdometryOptions OdometryOptionsFromProfile(const RuntimeProfile& p) {
   OdometryOptions o;
+  o.match_kernel = MatcherKernelFromName(p.match_kernel);
   o.relative.max_error_px = p.vo_max_error_px;
   // The threshold is taken as 3 sigma of the Sampson residual: the
   // Jacobian covariance is consistent then (tests/tracking_test.cpp).

@@ -47,6 +47,7 @@ struct PreparedFrame;
 
 struct OdometryOptions {
   RelativePoseOptions relative;     // focal_px is set from the camera
+  MatcherKernel match_kernel = MatcherKernel::kBest;  // the profile's match_kernel
   float match_ratio = 0.8f;
   int match_max_distance_bits = 50;
   double max_flow_px = 350;         // matches moving farther between frames are dropped (a 30 deg/s turn at 2 Hz moves ~150 px)

@@ -35,6 +35,7 @@ void VisitFields(P& p, F&& f) {
   f("match_ratio", p.match_ratio);
   f("match_max_distance_bits", p.match_max_distance_bits);
   f("match_mutual", p.match_mutual);
+  f("match_kernel", p.match_kernel);
   f("verify_neighbourhood", p.verify_neighbourhood);
   f("verify_homography", p.verify_homography);
   f("verify_homography_px", p.verify_homography_px);
@@ -191,6 +192,8 @@ std::string RuntimeProfile::Check() const {
   if (monte_carlo_min_valid < 2) return Reason("monte_carlo_min_valid", "must be >= 2");
   if (!(max_position_sigma_m > 0)) return Reason("max_position_sigma_m", "must be > 0");
   if (!(max_yaw_sigma_deg > 0)) return Reason("max_yaw_sigma_deg", "must be > 0");
+  if (match_kernel != "best" && match_kernel != "avx512" && match_kernel != "avx2" && match_kernel != "portable")
+    return Reason("match_kernel", "must be best, avx512, avx2 or portable");
   if (covariance != "analytic" && covariance != "monte_carlo" && covariance != "larger")
     return Reason("covariance", "must be analytic, monte_carlo or larger");
   if (!(covariance_scale > 0) || !std::isfinite(covariance_scale)) return Reason("covariance_scale", "must be > 0");

@@ -50,6 +50,7 @@ struct RuntimeProfile {
   float match_ratio = 0.85f;       // best < ratio * second best at another place
   int match_max_distance_bits = 64;
   bool match_mutual = true;
+  std::string match_kernel = "best";  // best | avx512 | avx2 | portable (runtime/matcher.h; all give the same matches)
   bool verify_neighbourhood = true;        // locality-preserving filter (repetitive facades)
   bool verify_homography = true;           // per-cutout homography RANSAC
   double verify_homography_px = 8.0;       // transfer error threshold; cutouts are piecewise planar

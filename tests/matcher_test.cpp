@@ -585,16 +585,23 @@ TEST(Matcher, AgreesWithBruteForceReference) {
   }
 }
 
-TEST(Matcher, SimdKernelAgreesWithThePortableOne) {
-  // The AVX-512 kernel must return the portable kernel's matches exactly
+TEST(Matcher, SimdKernelsAgreeWithThePortableOne) {
+  // The AVX-512 and AVX2 kernels must return the portable kernel's matches exactly
   // (same candidates, same ties, same prefilter), for ORB's 32 compared bytes
   // and the odometry's 64, query counts that do not fill a group of eight,
   // several cutouts, with and without the prefilter and the mutual check.
   const uint64_t seed = TestSeed();
   SCOPED_TRACE("seed " + std::to_string(seed) + " (replay with MAVLOC_TEST_SEED)");
   std::mt19937_64 rng(seed);
+  int kernels_run = 0;
+  for (const MatcherKernel kernel : {MatcherKernel::kAvx512, MatcherKernel::kAvx2}) {
   MatcherOptions probe;
-  if (!Matcher(probe).uses_simd()) GTEST_SKIP() << "this CPU has no AVX-512 VPOPCNTDQ: only the portable kernel runs";
+  probe.kernel = kernel;
+  if (Matcher(probe).kernel() != kernel) {
+    std::printf("this CPU has no %s kernel: not compared\n", MatcherKernelName(kernel));
+    continue;
+  }
+  ++kernels_run;
   for (int bytes : {32, 64})
     for (int prefilter : {0, 24})
       for (bool mutual : {true, false}) {
@@ -625,16 +632,17 @@ TEST(Matcher, SimdKernelAgreesWithThePortableOne) {
         mo.mutual_check = mutual;
         mo.max_query = 320;
         mo.max_db_per_cutout = ndb;
+        mo.kernel = kernel;
         Matcher simd(mo);
-        mo.simd = false;
+        mo.kernel = MatcherKernel::kPortable;
         Matcher portable(mo);
-        ASSERT_TRUE(simd.uses_simd());
-        ASSERT_FALSE(portable.uses_simd());
+        ASSERT_EQ(simd.kernel(), kernel);
+        ASSERT_EQ(portable.kernel(), MatcherKernel::kPortable);
         std::vector<DescriptorMatch> a(4096), b(4096);
         for (int count : {nq, 8, 5}) {
           const MatchReport ra = simd.Match(q.data(), count, stride, spans.data(), cutouts, a.data(), 4096);
           const MatchReport rb = portable.Match(q.data(), count, stride, spans.data(), cutouts, b.data(), 4096);
-          SCOPED_TRACE("bytes " + std::to_string(bytes) + " prefilter " + std::to_string(prefilter) + " mutual " +
+          SCOPED_TRACE(std::string(MatcherKernelName(kernel)) + " bytes " + std::to_string(bytes) + " prefilter " + std::to_string(prefilter) + " mutual " +
                        std::to_string(mutual) + " queries " + std::to_string(count));
           ASSERT_EQ(ra.status, MatchStatus::kOk);
           ASSERT_EQ(rb.status, MatchStatus::kOk);
@@ -651,7 +659,10 @@ TEST(Matcher, SimdKernelAgreesWithThePortableOne) {
           }
         }
       }
+  }
+  if (kernels_run == 0) GTEST_SKIP() << "no SIMD kernel on this CPU: only the portable one runs";
 }
+
 
 TEST(Matcher, SamePlaceDuplicatesDoNotFailTheRatioTest) {
   // The same point stored twice (two simulated views) at one place: a plain

@@ -29,6 +29,7 @@ max_matches: 4096
 match_ratio: 0.85
 match_max_distance_bits: 64
 match_mutual: true
+match_kernel: "best"
 verify_neighbourhood: true
 verify_homography: true
 verify_homography_px: 8.0

@@ -21,12 +21,13 @@
 // Prediction: dp = s * world_from_cam * c, c the VO motion of the camera
 // centre (VO units, camera frame), yaw += the VO rotation's yaw change.
 // Pitch and roll are not in the state (the paper takes them from the IMU;
-// frames.csv has none): they come from the last accepted fix, propagated by
-// the VO rotation. Their error tilts every VO step the same way, so the
+// frames.csv has none): they are propagated by the VO rotation and, at each
+// accepted fix, averaged with the fix's by their variances (the fix's yaw
+// variance as proxy for its tilt's; since session 6, before which the fix's
+// replaced them). Their error tilts every VO step the same way, so the
 // height drifts in proportion to the horizontal distance flown since that
 // fix: the filter adds that (coherent) growth to the height variance, with
-// the tilt variance of the fix (its yaw variance as proxy) plus the VO
-// rotation noise since.
+// the tilt variance plus the VO rotation noise since.
 // Update by a global fix (E, N, U, yaw with its 4x4 covariance, PoseRecord
 // of runtime/localizer.h): accepted only inside the predicted 3-sigma gate
 // (Mahalanobis distance, chi-square 4 dof at 99.73%: 16.25), or when the
@@ -50,7 +51,7 @@
 // undoes that step instead of being rejected.
 // Session 6: a fix whose height disagrees with the GPS height's recent
 // offset (GpsHeightCheck) is rejected before the gate and cannot end a
-// track or start one.
+// track or start one; the tilt variance grows with a VO step's turn.
 //
 // Fixed-size Eigen only: no heap allocation at all.
 #pragma once

@@ -88,15 +88,6 @@ FlightMetrics LocalizeAndScore(const World& world, const std::string& profile_te
   return m;
 }
 
-bool InsideTriangle(const Vec2& p, const std::array<Vec2, 3>& t) {
-  auto side = [](const Vec2& a, const Vec2& b, const Vec2& q) {
-    return (b.x() - a.x()) * (q.y() - a.y()) - (b.y() - a.y()) * (q.x() - a.x());
-  };
-  const double d1 = side(t[0], t[1], p), d2 = side(t[1], t[2], p), d3 = side(t[2], t[0], p);
-  const bool has_neg = d1 < 0 || d2 < 0 || d3 < 0, has_pos = d1 > 0 || d2 > 0 || d3 > 0;
-  return !(has_neg && has_pos);
-}
-
 TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
   const World& world = TinyWorld();
   const FlightMetrics m = LocalizeAndScore(world, "tracking: 0\n", "global_fixes_gps_prior");
@@ -136,11 +127,7 @@ TEST(EndToEnd, TinyTrackingGivesEveryFrameAPose) {
   ASSERT_EQ(truth.size(), rows.size());
   const auto footprints = ReadBuildingFootprints(world.dataset + "/model/cadastral.obj");
   ASSERT_FALSE(footprints.empty());
-  auto in_building = [&](const Vec3& p) {
-    for (const auto& t : footprints)
-      if (InsideTriangle(p.head<2>(), t)) return true;
-    return false;
-  };
+  auto in_building = [&](const Vec3& p) { return InsideAnyTriangle(p.head<2>(), footprints); };
   size_t first = rows.size();
   for (size_t i = 0; i < rows.size(); ++i)
     if (rows[i].status == PoseStatus::kOk) {

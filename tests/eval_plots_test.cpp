@@ -488,6 +488,39 @@ TEST_F(EvalPlots, DeterministicBytes) {
     EXPECT_EQ(mavloc::testing::ReadText(a + "/" + f), mavloc::testing::ReadText(b + "/" + f)) << f;
 }
 
+// A 10 m x 10 m building (two triangles): a pose inside it counts only where
+// the truth of its frame is outside; poses outside, failed rows and frames
+// without truth do not count.
+TEST(EvalPlotsRobust, PosesInsideBuildingsCountsOnlyWrongOnes) {
+  PlotInputs in;
+  const Vec2 a(0, 0), b(10, 0), c(10, 10), d(0, 10);
+  in.building_triangles = {{a, b, c}, {a, c, d}};
+  EXPECT_TRUE(InsideAnyTriangle(Vec2(2, 7), in.building_triangles));
+  EXPECT_TRUE(InsideAnyTriangle(Vec2(10, 5), in.building_triangles));  // on the edge
+  EXPECT_FALSE(InsideAnyTriangle(Vec2(10.1, 5), in.building_triangles));
+  auto truth_at = [](int id, double e, double n) {
+    FrameTruth t;
+    t.frame_id = id;
+    t.world_from_cam.position = Vec3(e, n, 5);
+    return t;
+  };
+  auto pose_at = [](int id, double e, double n, PoseStatus status) {
+    PoseRecord r;
+    r.frame_id = id;
+    r.status = status;
+    r.has_pose = status == PoseStatus::kOk;
+    r.world_from_cam.position = Vec3(e, n, 5);
+    return r;
+  };
+  in.truth = {truth_at(0, 15, 5), truth_at(1, 5, 5), truth_at(2, 15, 5), truth_at(3, 15, 5)};
+  in.poses = {pose_at(0, 5, 5, PoseStatus::kOk),            // inside, truth outside: counts
+              pose_at(1, 6, 6, PoseStatus::kOk),            // inside, truth inside too
+              pose_at(2, 14, 5, PoseStatus::kOk),           // outside
+              pose_at(3, 5, 5, PoseStatus::kNoMatch),       // no pose
+              pose_at(4, 5, 5, PoseStatus::kOk)};           // no truth
+  EXPECT_EQ(PosesInsideBuildings(in), 1);
+}
+
 TEST(EvalPlotsRobust, EmptyInputsStillWriteEverything) {
   ScratchDir dir("eval_plots_empty");
   PlotInputs in;

@@ -83,6 +83,9 @@ int main(int argc, char** argv) {
       for (const auto& m : messages) std::fprintf(stderr, "mavloc-eval: plots: %s\n", m.c_str());
       for (const auto& m : report.messages) std::fprintf(stderr, "mavloc-eval: plots: %s\n", m.c_str());
       for (const auto& f : report.files) std::fprintf(stderr, "mavloc-eval: wrote %s\n", f.c_str());
+      if (!in.building_triangles.empty())
+        std::fprintf(stderr, "mavloc-eval: poses inside a building footprint where the drone is not: %d\n",
+                     mavloc::PosesInsideBuildings(in));
     }
     const std::string truth_path = dataset + "/groundtruth/flights/" + flight + ".csv";
     if (!std::filesystem::exists(truth_path))

@@ -825,6 +825,33 @@ bool HorizontalEllipse95(const Eigen::Matrix2d& cov_en, double* major_m, double*
   return true;
 }
 
+bool InsideAnyTriangle(const Vec2& p, const std::vector<std::array<Vec2, 3>>& triangles) {
+  auto side = [](const Vec2& a, const Vec2& b, const Vec2& q) {
+    return (b.x() - a.x()) * (q.y() - a.y()) - (b.y() - a.y()) * (q.x() - a.x());
+  };
+  for (const auto& t : triangles) {
+    const double d1 = side(t[0], t[1], p), d2 = side(t[1], t[2], p), d3 = side(t[2], t[0], p);
+    const bool has_neg = d1 < 0 || d2 < 0 || d3 < 0, has_pos = d1 > 0 || d2 > 0 || d3 > 0;
+    if (!(has_neg && has_pos)) return true;
+  }
+  return false;
+}
+
+int PosesInsideBuildings(const PlotInputs& in) {
+  std::map<long long, Vec2> truth_en;
+  for (const FrameTruth& t : in.truth) truth_en[t.frame_id] = t.world_from_cam.position.head<2>();
+  int inside = 0;
+  for (const PoseRecord& r : in.poses) {
+    if (r.status != PoseStatus::kOk) continue;
+    const auto it = truth_en.find(r.frame_id);
+    if (it == truth_en.end()) continue;
+    if (InsideAnyTriangle(r.world_from_cam.position.head<2>(), in.building_triangles) &&
+        !InsideAnyTriangle(it->second, in.building_triangles))
+      ++inside;
+  }
+  return inside;
+}
+
 PlotReport WriteEvaluationPlots(const PlotInputs& in, const std::string& out_dir, const PlotOptions& options) {
   PlotReport report;
   std::error_code ec;

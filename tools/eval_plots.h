@@ -122,6 +122,14 @@ struct PlotReport {
   std::vector<std::string> messages;  // what was missing or skipped, for the user
 };
 
+// True if p (E, N) lies inside (or on the edge of) one of the ground-projected
+// building triangles.
+bool InsideAnyTriangle(const Vec2& p, const std::vector<std::array<Vec2, 3>>& triangles);
+// Issue 7's "no fused position inside a building": the poses (status ok)
+// inside a building footprint where the drone, at the same frame's ground
+// truth, is not. Frames without ground truth are not counted.
+int PosesInsideBuildings(const PlotInputs& in);
+
 // Writes the four files into out_dir (created if needed). Throws InputError
 // only if a file cannot be written.
 PlotReport WriteEvaluationPlots(const PlotInputs& in, const std::string& out_dir, const PlotOptions& options = {});

@@ -117,7 +117,7 @@ struct RuntimeProfile {
   bool tracker_prior = true;             // the fused pose is the next frame's candidate prior while tracking
   double tracker_gps_height_sigma_m = 1.6;  // GPS height check (runtime/tracker.h GpsHeightCheck); 0: off
   double tracker_max_gap_s = 30.0;       // no accepted fix for this long: track lost
-  double tracker_max_position_sigma_m = 10.0;  // larger position 1-sigma: track lost
+  double tracker_max_position_sigma_m = 7.0;   // larger position 1-sigma: track lost (docs/tracking.md, session 6)
   double tracker_init_min_baseline_m = 1.5;    // the two initialising fixes at least this far apart
   double tracker_mag_noise_deg = 3.0;    // magnetometer white noise (its bias is estimated)
   double tracker_mag_bias_sigma_deg = 6.0;  // prior sigma of the magnetometer bias

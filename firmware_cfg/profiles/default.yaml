@@ -79,7 +79,7 @@ tracker_gps_height_sigma_m: 1.6     # GPS height check against vertical look-ali
 # (a comment after a true/false would be read as part of the value)
 tracker_prior: true
 tracker_max_gap_s: 30.0
-tracker_max_position_sigma_m: 10.0
+tracker_max_position_sigma_m: 7.0
 tracker_init_min_baseline_m: 1.5
 tracker_mag_noise_deg: 3.0
 tracker_mag_bias_sigma_deg: 6.0

@@ -7,9 +7,9 @@
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
-#define MAVLOC_MATCHER_AVX512 1
+#define MAVLOC_MATCHER_X86_SIMD 1
 #else
-#define MAVLOC_MATCHER_AVX512 0
+#define MAVLOC_MATCHER_X86_SIMD 0
 #endif
 
 namespace mavloc {
@@ -144,24 +144,24 @@ void ScanPopcnt(const ScanArgs& s) { ScanGeneric(s); }
 bool CpuHasPopcnt() { return true; }  // e.g. AArch64: the builtin is one instruction (cnt)
 #endif
 
-
-#if MAVLOC_MATCHER_AVX512
+#if MAVLOC_MATCHER_X86_SIMD
 // ---- AVX-512 kernels (CPUs with VPOPCNTDQ: Ice Lake and later, Zen 4 and later) ----
 //
 // The scalar kernel above is branch bound, not popcount bound: whether a pair
 // passes the 64-bit prefilter is a coin that comes up a few % of the time, and
 // every miss costs a pipeline flush (perf put ~40% of its samples on the
 // instruction after that branch). Here eight queries, transposed to one
-// 64-bit lane each (QueryLanes), meet one database row at a time: the full
-// distance of all eight pairs in one popcount per word, the prefilter and the
-// "better than the fourth best" test as lane masks, and a branch only when a
-// lane actually enters its top four (rare once the top fours have filled). Same visiting order, same strict
-// comparisons: the matches are those of the scalar kernel, bit for bit
-// (test Matcher.SimdKernelAgreesWithThePortableOne).
+// 64-bit lane each (Matcher::TransposeQueries), meet one database row at a
+// time: the full distance of all eight pairs in one popcount per word, the
+// prefilter and the "better than the fourth best" test as lane masks, and a
+// branch only when a lane enters its top four (rare once the top fours have
+// filled). Same visiting order, same strict comparisons: the matches are
+// those of the scalar kernel, bit for bit (test
+// Matcher.SimdKernelsAgreeWithThePortableOne).
 #define MAVLOC_AVX512_TARGET __attribute__((target("avx512f,avx512vpopcntdq,popcnt")))
 
 struct SimdScanArgs {
-  const uint64_t* lanes;  // QueryLanes: [group][word][8 lanes]
+  const uint64_t* lanes;  // transposed queries: [group][word][8 lanes]
   int groups, query_count;
   const uint8_t* db;
   int db_begin, db_end, db_stride, words;
@@ -443,7 +443,7 @@ bool Matcher::ScanCutout(const uint8_t* query, int query_count, int query_stride
   // Database blocks of ~16 KB stay in L1 while every query passes over them;
   // streaming the whole cutout per query would be memory bound.
   const int block = std::max(1, 16384 / cutout.stride_bytes);
-#if MAVLOC_MATCHER_AVX512
+#if MAVLOC_MATCHER_X86_SIMD
   SimdScanArgs v;
   v.lanes = query_lanes_.data();
   v.groups = (query_count + 7) / 8;
@@ -458,7 +458,7 @@ bool Matcher::ScanCutout(const uint8_t* query, int query_count, int query_stride
     if (SteadyClock::now() > deadline) return false;
     s.db_begin = j0;
     s.db_end = std::min(cutout.count, j0 + block);
-#if MAVLOC_MATCHER_AVX512
+#if MAVLOC_MATCHER_X86_SIMD
     if (simd_) {
       v.db_begin = s.db_begin;
       v.db_end = s.db_end;
@@ -528,7 +528,7 @@ MatchReport Matcher::Match(const uint8_t* query, int query_count, int query_stri
         const uint8_t* row = cut.data + static_cast<size_t>(best) * static_cast<size_t>(cut.stride_bytes);
         const int words = options_.descriptor_bytes / 8;
         bool mutual;
-#if MAVLOC_MATCHER_AVX512
+#if MAVLOC_MATCHER_X86_SIMD
         if (simd_)
           mutual = kernel_ == MatcherKernel::kAvx512
                        ? MutualAvx512(query_lanes_.data(), (query_count + 7) / 8, query_count, row, words, q,

@@ -169,6 +169,23 @@ struct SimdScanArgs {
   int32_t* top;
 };
 
+// Scalar parts both SIMD kernels share (plain code: callable from either target).
+// The fourth-best distances of group g's lanes (0 for lanes past the queries).
+inline void LoadWorst(const SimdScanArgs& s, int q0, int lanes_valid, int64_t* worst) {
+  for (int u = 0; u < 8; ++u) worst[u] = u < lanes_valid ? s.top[static_cast<size_t>(q0 + u) * 8 + 6] : 0;
+}
+// Inserts row j into the top fours of the lanes set in `better` (distances
+// in dist) and refreshes their fourth-best distances in worst.
+inline void InsertLanes(const SimdScanArgs& s, int q0, unsigned better, const int64_t* dist, int j, int64_t* worst) {
+  while (better) {
+    const int u = __builtin_ctz(better);
+    better &= better - 1;
+    int32_t* top = s.top + static_cast<size_t>(q0 + u) * 8;
+    InsertTop(top, static_cast<int32_t>(dist[u]), j);
+    worst[u] = top[6];
+  }
+}
+
 template <int kWords>
 MAVLOC_AVX512_TARGET void ScanAvx512Kernel(const SimdScanArgs& s) {
   const int n_words = kWords > 0 ? kWords : s.words;
@@ -181,7 +198,7 @@ MAVLOC_AVX512_TARGET void ScanAvx512Kernel(const SimdScanArgs& s) {
     __m512i qw[kWords > 0 ? kWords : 8];
     for (int w = 0; w < n_words; ++w) qw[w] = _mm512_loadu_si512(lg + 8 * w);
     alignas(64) int64_t worst_init[8];
-    for (int u = 0; u < 8; ++u) worst_init[u] = u < lanes_valid ? s.top[static_cast<size_t>(q0 + u) * 8 + 6] : 0;
+    LoadWorst(s, q0, lanes_valid, worst_init);
     __m512i worst = _mm512_load_si512(worst_init);
     const uint8_t* row = s.db + static_cast<size_t>(s.db_begin) * s.db_stride;
     for (int j = s.db_begin; j < s.db_end; ++j, row += s.db_stride) {
@@ -194,17 +211,11 @@ MAVLOC_AVX512_TARGET void ScanAvx512Kernel(const SimdScanArgs& s) {
         d = _mm512_add_epi64(
             d, _mm512_popcnt_epi64(
                    _mm512_xor_si512(qw[w], _mm512_set1_epi64(static_cast<long long>(Load64(row + 8 * w))))));
-      __mmask8 better = _mm512_mask_cmplt_epi64_mask(pass, d, worst);
+      const __mmask8 better = _mm512_mask_cmplt_epi64_mask(pass, d, worst);
       if (!better) continue;
       alignas(64) int64_t dist[8];
       _mm512_store_si512(dist, d);
-      while (better) {
-        const int u = __builtin_ctz(better);
-        better = static_cast<__mmask8>(better & (better - 1));
-        int32_t* top = s.top + static_cast<size_t>(q0 + u) * 8;
-        InsertTop(top, static_cast<int32_t>(dist[u]), j);
-        worst_init[u] = top[6];
-      }
+      InsertLanes(s, q0, better, dist, j, worst_init);
       worst = _mm512_load_si512(worst_init);
     }
   }
@@ -286,7 +297,7 @@ MAVLOC_AVX2_TARGET void ScanAvx2Kernel(const SimdScanArgs& s) {
       qb[w] = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(lg + 8 * w + 4));
     }
     alignas(32) int64_t worst_init[8];
-    for (int u = 0; u < 8; ++u) worst_init[u] = u < lanes_valid ? s.top[static_cast<size_t>(q0 + u) * 8 + 6] : 0;
+    LoadWorst(s, q0, lanes_valid, worst_init);
     __m256i worst_a = _mm256_load_si256(reinterpret_cast<const __m256i*>(worst_init));
     __m256i worst_b = _mm256_load_si256(reinterpret_cast<const __m256i*>(worst_init + 4));
     const uint8_t* row = s.db + static_cast<size_t>(s.db_begin) * s.db_stride;
@@ -302,18 +313,13 @@ MAVLOC_AVX2_TARGET void ScanAvx2Kernel(const SimdScanArgs& s) {
         cb = _mm256_add_epi8(cb, ByteCounts(_mm256_xor_si256(qb[w], r)));
       }
       const __m256i da = LaneSums(ca), db = LaneSums(cb);
-      int better = (LaneMask(_mm256_cmpgt_epi64(worst_a, da)) | (LaneMask(_mm256_cmpgt_epi64(worst_b, db)) << 4)) & pass;
+      const int better =
+          (LaneMask(_mm256_cmpgt_epi64(worst_a, da)) | (LaneMask(_mm256_cmpgt_epi64(worst_b, db)) << 4)) & pass;
       if (!better) continue;
       alignas(32) int64_t dist[8];
       _mm256_store_si256(reinterpret_cast<__m256i*>(dist), da);
       _mm256_store_si256(reinterpret_cast<__m256i*>(dist + 4), db);
-      while (better) {
-        const int u = __builtin_ctz(static_cast<unsigned>(better));
-        better &= better - 1;
-        int32_t* top = s.top + static_cast<size_t>(q0 + u) * 8;
-        InsertTop(top, static_cast<int32_t>(dist[u]), j);
-        worst_init[u] = top[6];
-      }
+      InsertLanes(s, q0, static_cast<unsigned>(better), dist, j, worst_init);
       worst_a = _mm256_load_si256(reinterpret_cast<const __m256i*>(worst_init));
       worst_b = _mm256_load_si256(reinterpret_cast<const __m256i*>(worst_init + 4));
     }

@@ -4,7 +4,9 @@
 //  - RANSAC: M. Fischler, R. Bolles, CACM 1981; the number of iterations
 //    from the inlier ratio w and the confidence p: log(1 - p) / log(1 - w^s).
 //  - Scoring: MSAC (P. Torr, A. Zisserman, CVIU 2000), sum of
-//    min(e^2, t^2), with early bail-out once a model cannot beat the best.
+//    min(e^2, t^2), with early bail-out once a model cannot beat the best,
+//    and Capel's statistical bail-out (BMVC 2005) on the inlier count so
+//    far against the best model's inlier ratio (ransac_detail::Score).
 //  - Local optimisation: O. Chum, J. Matas, J. Kittler, "Locally Optimized
 //    RANSAC", DAGM 2003, in the iterated least-squares form of K. Lebeda,
 //    J. Matas, O. Chum, "Fixing the Locally Optimized RANSAC", BMVC 2012: on
@@ -121,14 +123,32 @@ inline int RansacRequiredIterations(int num_inliers, int num_data, int sample_si
 namespace ransac_detail {
 
 // MSAC score of a model with early bail-out; also counts inliers.
+// Two bail-outs: the score exceeds the best's (exact: the model cannot
+// win), and, after kBailOutMinPoints points, an inlier count so far more
+// than kBailOutSigmas binomial sigmas below what the best model's inlier
+// ratio predicts for that many points (D. Capel, "An effective bail-out
+// test for RANSAC consensus scoring", BMVC 2005): with 80% outliers the
+// score test fires only after most of the data, this one after a few
+// dozen points. A model as good as the best fails it with probability
+// about 0.13% per check (a better one less); best_inliers = 0 turns it off. PROSAC's quality
+// order is not needed here (sampling uses it, scoring sums every point).
+constexpr int kBailOutMinPoints = 32;
+constexpr int kBailOutCheckEvery = 16;
+constexpr double kBailOutSigmas = 3.0;
+
 template <class Estimator>
 double Score(const Estimator& est, const typename Estimator::Model& m, double t2, double bail,
-             int* num_inliers) {
+             int* num_inliers, int best_inliers = 0) {
   const int n = est.NumData();
+  const double w = n > 0 ? static_cast<double>(best_inliers) / n : 0.0;
+  // The points in a fixed scrambled order (a prime stride, coprime to n):
+  // the bail-out compares a prefix with the whole, and the data may be
+  // grouped (matches pooled cutout by cutout).
+  const int64_t stride = n % 7919 != 0 ? 7919 : 7907;
   double score = 0;
   int count = 0;
   for (int i = 0; i < n; ++i) {
-    const double e2 = est.SquaredError(m, i);
+    const double e2 = est.SquaredError(m, static_cast<int>((i * stride) % n));
     if (e2 < t2) {
       score += e2;
       ++count;
@@ -136,6 +156,14 @@ double Score(const Estimator& est, const typename Estimator::Model& m, double t2
       score += t2;
     }
     if (score > bail) break;
+    const int seen = i + 1;
+    if (best_inliers > 0 && seen >= kBailOutMinPoints && seen % kBailOutCheckEvery == 0 && seen < n) {
+      const double expected = seen * w;
+      if (count < expected - kBailOutSigmas * std::sqrt(expected * (1.0 - w))) {
+        *num_inliers = count;
+        return std::numeric_limits<double>::infinity();
+      }
+    }
   }
   *num_inliers = count;
   return score;
@@ -204,7 +232,7 @@ RansacReport<typename Estimator::Model> Ransac(Estimator& est, const RansacOptio
   // Tries a candidate; keeps it if it beats the best, and returns whether it did.
   auto consider = [&](const Model& m) {
     int count = 0;
-    const double score = ransac_detail::Score(est, m, t2, rep.score, &count);
+    const double score = ransac_detail::Score(est, m, t2, rep.score, &count, have_model ? rep.num_inliers : 0);
     if (score < rep.score) {
       rep.score = score;
       rep.num_inliers = count;
@@ -272,6 +300,10 @@ RansacReport<typename Estimator::Model> Ransac(Estimator& est, const RansacOptio
     rep.success = true;
   }
   // Final polish on all inliers, kept only if it does not lose support.
+  // (Session 7: polishing again on the polished model's inliers made
+  // zurich's fixes more accurate, recall@0.5 m 82.2 -> 84.8%, but the
+  // tracker then diverged in two places, gross 0.27 -> 1.40%, and small
+  // lost 1.5 points: not taken; docs/status.md.)
   if (rep.success && opt.local_optimization) {
     const int count = ransac_detail::CollectInliers(est, rep.model, t2, inlier_index_buffer);
     Model refined = rep.model;

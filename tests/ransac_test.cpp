@@ -153,6 +153,76 @@ TEST(Ransac, RequiredIterationsFollowTheFormula) {
   EXPECT_FALSE(why.empty());
 }
 
+// A stand-in estimator for the scoring: the "model" is which data points
+// it fits (1: inlier, error 0; 0: outlier, error inf); counts the
+// evaluations.
+struct MaskModelEstimator {
+  using Model = const std::vector<uint8_t>*;
+  static constexpr int kSampleSize = 1;
+  static constexpr int kMaxModels = 1;
+  int n = 0;
+  mutable long evaluations = 0;
+  int NumData() const { return n; }
+  double SquaredError(const Model& m, int i) const {
+    ++evaluations;
+    return (*m)[static_cast<size_t>(i)] ? 0.0 : std::numeric_limits<double>::infinity();
+  }
+};
+
+std::vector<uint8_t> RandomMask(uint64_t& rng, int n, double inlier_ratio, bool grouped_at_end) {
+  std::vector<uint8_t> m(static_cast<size_t>(n), 0);
+  const int k = static_cast<int>(std::lround(inlier_ratio * n));
+  if (grouped_at_end) {
+    for (int i = n - k; i < n; ++i) m[static_cast<size_t>(i)] = 1;
+  } else {
+    for (int i = 0; i < n; ++i) m[static_cast<size_t>(i)] = RandomUniform01(rng) < inlier_ratio ? 1 : 0;
+  }
+  return m;
+}
+
+// The statistical bail-out (Capel, BMVC 2005): a bad model is given up after
+// a few dozen points instead of most of the data, a model better than the
+// best is not, even when its inliers are grouped at the end of the data
+// (matches pooled cutout by cutout): the scoring order is scrambled.
+TEST(Ransac, BailOutDropsBadModelsEarlyButNeverABetterOne) {
+  const uint64_t seed = BaseSeed() + 17;
+  SCOPED_TRACE(SeedTrace(seed));
+  uint64_t rng = seed;
+  MaskModelEstimator est;
+  est.n = 2000;
+  const double t2 = 4.0;
+  const int best_inliers = 400;                    // 20%: the 80%-outlier case
+  const double best_score = (2000 - 400) * t2;     // MSAC: outliers cost t^2
+  long bad_evaluations = 0;
+  for (int trial = 0; trial < 50; ++trial) {
+    const std::vector<uint8_t> bad = RandomMask(rng, est.n, 0.02, false);
+    const MaskModelEstimator::Model m = &bad;
+    int count = 0;
+    est.evaluations = 0;
+    const double score = ransac_detail::Score(est, m, t2, best_score, &count, best_inliers);
+    EXPECT_FALSE(score < best_score);
+    bad_evaluations += est.evaluations;
+  }
+  std::printf("a 2%%-inlier model scored on %.0f of 2000 points on average\n", bad_evaluations / 50.0);
+  EXPECT_LT(bad_evaluations / 50.0, 100.0);
+  int better_lost = 0;
+  for (int trial = 0; trial < 200; ++trial) {
+    const std::vector<uint8_t> better = RandomMask(rng, est.n, 0.23, trial % 2 == 0);
+    const MaskModelEstimator::Model m = &better;
+    int count = 0;
+    const double score = ransac_detail::Score(est, m, t2, best_score, &count, best_inliers);
+    better_lost += score < best_score ? 0 : 1;
+  }
+  EXPECT_EQ(better_lost, 0);
+  // Without a best model the test is off: every point is scored.
+  const std::vector<uint8_t> bad = RandomMask(rng, est.n, 0.02, false);
+  const MaskModelEstimator::Model m = &bad;
+  int count = 0;
+  est.evaluations = 0;
+  ransac_detail::Score(est, m, t2, std::numeric_limits<double>::infinity(), &count, 0);
+  EXPECT_EQ(est.evaluations, est.n);
+}
+
 struct Case {
   double outlier_ratio;
   bool planar;

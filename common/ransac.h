@@ -130,8 +130,9 @@ namespace ransac_detail {
 // test for RANSAC consensus scoring", BMVC 2005): with 80% outliers the
 // score test fires only after most of the data, this one after a few
 // dozen points. A model as good as the best fails it with probability
-// about 0.13% per check (a better one less); best_inliers = 0 turns it off. PROSAC's quality
-// order is not needed here (sampling uses it, scoring sums every point).
+// about 0.13% per check (a better one less); best_inliers = 0 turns it
+// off. PROSAC's quality order is not needed here (sampling uses it,
+// scoring sums every point).
 constexpr int kBailOutMinPoints = 32;
 constexpr int kBailOutCheckEvery = 16;
 constexpr double kBailOutSigmas = 3.0;

@@ -94,6 +94,7 @@ bool AbsolutePoseOptions::Check(std::string* why) const {
   if (!(max_reprojection_error_px > 0)) return fail("max_reprojection_error_px must be > 0");
   if (!(focal_px > 0)) return fail("focal_px must be > 0");
   if (lo_refine_iterations < 0 || final_refine_iterations < 0) return fail("refine iterations must be >= 0");
+  if (polish_rounds < 0) return fail("polish_rounds must be >= 0");
   if (!std::isfinite(sigma_px)) return fail("sigma_px must be finite");
   if (!body_from_cam.allFinite()) return fail("body_from_cam must be finite");
   RansacOptions r = ransac;
@@ -161,6 +162,7 @@ AbsolutePoseResult AbsolutePoseEstimator::Estimate(const Vec2* x, const Vec3* X,
              o.max_reprojection_error_px * o.max_reprojection_error_px, o.lo_refine_iterations};
   RansacOptions ro = o.ransac;
   ro.max_error = o.max_reprojection_error_px;
+  ro.final_polish_rounds = o.polish_rounds;
   ro.progressive_sampling = progressive;
   const RansacReport<CamFromWorld> rep =
       o.minimal_solver == MinimalSolver::kP3P

@@ -35,6 +35,13 @@ struct AbsolutePoseOptions {
   RansacOptions ransac;                    // ransac.max_error is overwritten by the px threshold
   int lo_refine_iterations = 5;            // LM iterations inside the local optimisation
   int final_refine_iterations = 10;        // LM iterations on the final inliers
+  // RANSAC's final polish (RansacOptions::final_polish_rounds) for the
+  // pose: refit on the refitted model's inliers while it helps. Session 7:
+  // zurich's six flights 82.2 -> 85.4% at (0.5 m, 5 deg), gross 0.27% as
+  // before (1 round before; docs/status.md). The five-point VO keeps 1:
+  // polishing it as well changed its planar-twin choices and the tracker
+  // diverged in flight_04.
+  int polish_rounds = 4;
   // Pixel noise for the analytic covariance; <= 0: estimated from residuals.
   double sigma_px = 1.0;
   Mat3 body_from_cam = BodyFromCamDefault();  // for the yaw of the covariance

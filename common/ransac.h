@@ -10,7 +10,8 @@
 //  - Local optimisation: O. Chum, J. Matas, J. Kittler, "Locally Optimized
 //    RANSAC", DAGM 2003, in the iterated least-squares form of K. Lebeda,
 //    J. Matas, O. Chum, "Fixing the Locally Optimized RANSAC", BMVC 2012: on
-//    every new best model, refit on its inliers and repeat while it helps.
+//    every new best model, refit on its inliers and repeat while it helps;
+//    the final model likewise (final_polish_rounds).
 //  - Optional progressive sampling, a simplified PROSAC (O. Chum, J. Matas,
 //    CVPR 2005): with data sorted by decreasing match quality, samples are
 //    drawn from the best n(t) points, n(t) growing linearly to all of them
@@ -77,6 +78,10 @@ struct RansacOptions {
   int deadline_check_every = 8;  // iterations between clock reads
   bool local_optimization = true;
   int max_lo_steps = 3;  // refits per new best model
+  // Refits of the final model on its own inliers, each kept while it
+  // scores better (the inliers are selected again from the refitted
+  // model). 1: one refit.
+  int final_polish_rounds = 1;
   bool progressive_sampling = false;
   int progressive_growth_iterations = 200;
 
@@ -91,6 +96,7 @@ struct RansacOptions {
       return fail("need 0 <= min_iterations <= max_iterations, max_iterations >= 1");
     if (deadline_check_every < 1) return fail("deadline_check_every must be >= 1");
     if (max_lo_steps < 0) return fail("max_lo_steps must be >= 0");
+    if (final_polish_rounds < 0) return fail("final_polish_rounds must be >= 0");
     if (progressive_growth_iterations < 1) return fail("progressive_growth_iterations must be >= 1");
     return true;
   }
@@ -300,15 +306,16 @@ RansacReport<typename Estimator::Model> Ransac(Estimator& est, const RansacOptio
   } else {
     rep.success = true;
   }
-  // Final polish on all inliers, kept only if it does not lose support.
-  // (Session 7: polishing again on the polished model's inliers made
-  // zurich's fixes more accurate, recall@0.5 m 82.2 -> 84.8%, but the
-  // tracker then diverged in two places, gross 0.27 -> 1.40%, and small
-  // lost 1.5 points: not taken; docs/status.md.)
+  // Final polish on all inliers, kept only if it scores better; the
+  // inliers are selected again from the polished model and it is polished
+  // again while that helps, up to final_polish_rounds (the minimal model's
+  // inliers at the threshold's edge are not the refined model's).
   if (rep.success && opt.local_optimization) {
-    const int count = ransac_detail::CollectInliers(est, rep.model, t2, inlier_index_buffer);
-    Model refined = rep.model;
-    if (count > s && est.Refine(inlier_index_buffer, count, &refined)) consider(refined);
+    for (int round = 0; round < opt.final_polish_rounds; ++round) {
+      const int count = ransac_detail::CollectInliers(est, rep.model, t2, inlier_index_buffer);
+      Model refined = rep.model;
+      if (count <= s || !est.Refine(inlier_index_buffer, count, &refined) || !consider(refined)) break;
+    }
   }
   for (int i = 0; i < n; ++i) inlier_mask[i] = est.SquaredError(rep.model, i) < t2 ? 1 : 0;
   int count = 0;

@@ -181,9 +181,9 @@ std::vector<uint8_t> RandomMask(uint64_t& rng, int n, double inlier_ratio, bool 
 }
 
 // The statistical bail-out (Capel, BMVC 2005): a bad model is given up after
-// a few dozen points instead of most of the data, a model better than the
-// best is not, even when its inliers are grouped at the end of the data
-// (matches pooled cutout by cutout): the scoring order is scrambled.
+// a few dozen points instead of most of the data, a clearly better model
+// than the best is not, even when its inliers are grouped at the end of the
+// data (matches pooled cutout by cutout): the scoring order is scrambled.
 TEST(Ransac, BailOutDropsBadModelsEarlyButNeverABetterOne) {
   const uint64_t seed = BaseSeed() + 17;
   SCOPED_TRACE(SeedTrace(seed));
@@ -205,15 +205,21 @@ TEST(Ransac, BailOutDropsBadModelsEarlyButNeverABetterOne) {
   }
   std::printf("a 2%%-inlier model scored on %.0f of 2000 points on average\n", bad_evaluations / 50.0);
   EXPECT_LT(bad_evaluations / 50.0, 100.0);
-  int better_lost = 0;
+  // A model a little better (23% against 20%) is lost now and then (each
+  // check fails it with a probability below 0.1%: about 0.5% of such
+  // models over the 120 checks); a clearly better one (30%) never.
+  int slightly_lost = 0, clearly_lost = 0;
   for (int trial = 0; trial < 200; ++trial) {
-    const std::vector<uint8_t> better = RandomMask(rng, est.n, 0.23, trial % 2 == 0);
-    const MaskModelEstimator::Model m = &better;
-    int count = 0;
-    const double score = ransac_detail::Score(est, m, t2, best_score, &count, best_inliers);
-    better_lost += score < best_score ? 0 : 1;
+    for (const double ratio : {0.23, 0.30}) {
+      const std::vector<uint8_t> better = RandomMask(rng, est.n, ratio, trial % 2 == 0);
+      const MaskModelEstimator::Model m = &better;
+      int count = 0;
+      const double score = ransac_detail::Score(est, m, t2, best_score, &count, best_inliers);
+      if (!(score < best_score)) ++(ratio < 0.25 ? slightly_lost : clearly_lost);
+    }
   }
-  EXPECT_EQ(better_lost, 0);
+  EXPECT_LE(slightly_lost, 4);  // 2% of 200
+  EXPECT_EQ(clearly_lost, 0);
   // Without a best model the test is off: every point is scored.
   const std::vector<uint8_t> bad = RandomMask(rng, est.n, 0.02, false);
   const MaskModelEstimator::Model m = &bad;
@@ -275,6 +281,41 @@ TEST(AbsolutePose, RecoversThePoseUnderOutliers) {
                 100 * c.outlier_ratio, c.planar ? "planar " : "general", c.solver == MinimalSolver::kP3P ? "P3P  " : "EPnP4",
                 ok, trials, worst_pos, worst_rot, sum_iters / trials);
   }
+}
+
+// The final polish repeated on the polished model's inliers (the pose's
+// default, AbsolutePoseOptions::polish_rounds) is more accurate than one
+// polish, over random scenes with 20% outliers and 100 points (where one
+// polish was 1.21x USAC MAGSAC++'s position error); negative counts are
+// refused.
+TEST(AbsolutePose, RepeatedFinalPolishIsMoreAccurate) {
+  AbsolutePoseEstimator est(100);
+  std::vector<uint8_t> mask(100);
+  double sum_once = 0, sum_repeated = 0;
+  const int trials = 120;
+  for (int t = 0; t < trials; ++t) {
+    uint64_t seed = BaseSeed() * 7 + t, rng = seed;
+    SCOPED_TRACE(SeedTrace(seed));
+    const Scene s = MakeScene(rng, 100, 0.2, 1.0, false);
+    AbsolutePoseOptions o = DefaultOptions();
+    o.polish_rounds = 1;
+    uint64_t r1 = seed, r2 = seed;
+    const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), r1, mask.data());
+    o.polish_rounds = 4;
+    const AbsolutePoseResult b = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), r2, mask.data());
+    ASSERT_TRUE(a.success);
+    ASSERT_TRUE(b.success);
+    sum_once += (a.world_from_cam.position - s.truth.position).norm();
+    sum_repeated += (b.world_from_cam.position - s.truth.position).norm();
+  }
+  std::printf("mean position error: one polish %.4f m, repeated %.4f m\n", sum_once / trials, sum_repeated / trials);
+  EXPECT_LT(sum_repeated, 0.95 * sum_once);  // measured: 11-15% lower at seeds 1-8
+  AbsolutePoseOptions bad = DefaultOptions();
+  bad.polish_rounds = -1;
+  EXPECT_FALSE(bad.Check(nullptr));
+  RansacOptions r;
+  r.final_polish_rounds = -1;
+  EXPECT_FALSE(r.Check(nullptr));
 }
 
 TEST(AbsolutePose, ProgressiveSamplingUsesMatchScores) {

@@ -151,11 +151,13 @@ double Score(const Estimator& est, const typename Estimator::Model& m, double t2
   // The points in a fixed scrambled order (a prime stride, coprime to n):
   // the bail-out compares a prefix with the whole, and the data may be
   // grouped (matches pooled cutout by cutout).
-  const int64_t stride = n % 7919 != 0 ? 7919 : 7907;
+  // Index i * stride mod n, stepped without a division per point.
+  const int step = n > 0 ? static_cast<int>((n % 7919 != 0 ? 7919 : 7907) % n) : 0;
   double score = 0;
   int count = 0;
-  for (int i = 0; i < n; ++i) {
-    const double e2 = est.SquaredError(m, static_cast<int>((i * stride) % n));
+  int j = 0;
+  for (int i = 0; i < n; ++i, j = j + step >= n ? j + step - n : j + step) {
+    const double e2 = est.SquaredError(m, j);
     if (e2 < t2) {
       score += e2;
       ++count;

@@ -1149,6 +1149,17 @@ Pose CameraAt(int k, double accel = 0.04) {
   return p;
 }
 
+// The undistorted 640 x 360 camera the feature-world tests look through.
+PinholeCamera FeatureWorldCamera() {
+  PinholeCamera K;
+  K.width = 640;
+  K.height = 360;
+  K.fx = K.fy = 558;
+  K.cx = 319.5;
+  K.cy = 179.5;
+  return K;
+}
+
 void FillFeatures(uint64_t& rng, const FeatureWorld& w, const Pose& cam, const PinholeCamera& K, FeatureSet* fs) {
   fs->Clear(FeatureType::kOrb);
   for (size_t i = 0; i < w.points.size(); ++i) {
@@ -1171,12 +1182,7 @@ TEST(FrameOdometry, MotionAndConsistentStepLengthsWithoutAllocation) {
   MAVLOC_SEED_TRACE(seed);
   uint64_t rng = seed;
   const FeatureWorld world = MakeFeatureWorld(rng);
-  PinholeCamera K;
-  K.width = 640;
-  K.height = 360;
-  K.fx = K.fy = 558;
-  K.cx = 319.5;
-  K.cy = 179.5;
+  const PinholeCamera K = FeatureWorldCamera();
   OdometryOptions o;
   FrameOdometry vo(1500, K, o);
   FeatureSet fs(1500);
@@ -1218,12 +1224,7 @@ TEST(FrameOdometry, MotionAndConsistentStepLengthsWithoutAllocation) {
 TEST(FrameOdometry, AnUnchainedStepWithFewInliersIsNotTrusted) {
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);
-  PinholeCamera K;
-  K.width = 640;
-  K.height = 360;
-  K.fx = K.fy = 558;
-  K.cx = 319.5;
-  K.cy = 179.5;
+  const PinholeCamera K = FeatureWorldCamera();
   for (const bool scrambled : {false, true})
     for (const double min_ratio : {0.8, 0.0}) {
       uint64_t rng = seed;
@@ -1267,11 +1268,7 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   uint64_t rng = seed;
   const FeatureWorld world = MakeFeatureWorld(rng);
   CameraInfo camera;
-  camera.camera.width = 640;
-  camera.camera.height = 360;
-  camera.camera.fx = camera.camera.fy = 558;
-  camera.camera.cx = 319.5;
-  camera.camera.cy = 179.5;
+  camera.camera = FeatureWorldCamera();
   RuntimeProfile profile;
   const Geodesy geodesy("EPSG:21781");
   TrackingStage stage(profile, camera, camera.camera, geodesy);

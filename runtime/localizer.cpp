@@ -95,6 +95,8 @@ FrontEnd::FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, cons
   fo.fast_threshold = profile.fast_threshold;
   extractor_ = std::make_unique<FeatureExtractor>(fo);
   const PinholeCamera& c = camera_.camera;
+  if (profile.tracking && (profile.tracker_vertical || profile.vo_vertical || profile.fix_tilt_sigma_deg > 0))
+    vertical_ = std::make_unique<VerticalEdgeSampler>(c.width, c.height);
   undistorted_image_.create(c.height, c.width, CV_8UC1);
   if (c.HasDistortion()) {
     cv::Mat map_x, map_y;
@@ -128,6 +130,7 @@ void FrontEnd::Prepare(FrameRead read, const Frame& frame, PreparedFrame* out) {
   out->times = StageTimes{};
   out->times[Stage::kCapture] = frame.capture_ms;
   out->features.Clear(extractor_->options().type);
+  out->vertical_edges.Clear();
 
   if (read != FrameRead::kFrame || frame.gray.empty()) {
     out->bad = true;
@@ -160,6 +163,12 @@ void FrontEnd::Prepare(FrameRead read, const Frame& frame, PreparedFrame* out) {
       return;
     }
     extractor_->Extract(*image, mask_, &out->features);
+    if (vertical_) {
+      // Sized on the slot's first frame; the same size afterwards.
+      if (out->vertical_edges.samples.size() != vertical_->capacity())
+        out->vertical_edges.Reserve(c.width, c.height, vertical_->options().cell_px);
+      vertical_->Sample(*image, mask_, &out->vertical_edges);
+    }
     clock.Lap(&out->times, Stage::kFeatures);
   } catch (const std::exception& e) {
     // OpenCV throws on inputs it cannot handle; the frame is bad, the run goes on.

@@ -44,6 +44,7 @@
 #include "runtime/matcher.h"
 #include "runtime/profile.h"
 #include "runtime/verification.h"
+#include "runtime/vertical.h"
 
 namespace mavloc {
 
@@ -64,6 +65,7 @@ struct PreparedFrame {
   SteadyClock::time_point prepared{};  // when the front end finished it
   StageTimes times;                   // capture, undistort, features
   FeatureSet features;                // keypoints in pixels of FrontEnd::undistorted()
+  EdgeSamples vertical_edges;         // for the vanishing-point tilt (runtime/vertical.h)
 };
 
 // The tile's descriptors decide the query features (one kind on both sides).
@@ -101,6 +103,7 @@ class FrontEnd {
   cv::Mat mask_;         // valid (non-border) pixels of the undistorted image
   cv::Mat undistorted_image_;
   std::unique_ptr<FeatureExtractor> extractor_;
+  std::unique_ptr<VerticalEdgeSampler> vertical_;  // with tracking, for tracker_vertical, vo_vertical, fix_tilt_sigma_deg
 };
 
 // Where the candidates of a frame came from.

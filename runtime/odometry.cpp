@@ -10,6 +10,7 @@ namespace mavloc {
 namespace {
 
 constexpr float kNoDepth = std::numeric_limits<float>::quiet_NaN();
+constexpr double kTiltCheckChi2 = 11.83;  // 2 dof, 3 sigma (99.73%)
 
 // The VO's own stream, distinct from the Localizer's (seed, frame_id) one.
 uint64_t OdometrySeed(uint64_t seed, long long frame_id) {
@@ -73,7 +74,8 @@ void FrameOdometry::Reset() {
   previous_motion_valid_ = false;
 }
 
-VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, SteadyTime deadline, uint64_t& rng) {
+VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, SteadyTime deadline, uint64_t& rng,
+                                   const VerticalPair* vertical) {
   info_ = OdometryInfo{};
   VoIncrement vo;
   const int n_cur = std::min(features.size(), capacity_);
@@ -113,8 +115,9 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
       prior.translation.setZero();
       if (previous_motion_valid_) prior = previous_motion_;
       const RelativePoseResult res = estimator_.Estimate(x1_.data(), x2_.data(), m, options_.relative, deadline, rng,
-                                                         inlier_mask_.data(), &prior);
+                                                         inlier_mask_.data(), &prior, vertical);
       info_.status = res.status;
+      info_.vertical_used = res.vertical_used;
       info_.ambiguous = res.ambiguous;
       info_.inliers = res.num_inliers;
       if (res.status == RelativePoseStatus::kOk) {
@@ -196,6 +199,8 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
           if (res.covariance_valid) {
             vo.rotation_covariance = res.covariance.topLeftCorner<3, 3>();
             vo.cam2_in_cam1_covariance = step * step * (R.transpose() * res.translation_covariance * R);
+            Mat3 k;
+            if (CentreMotionPerRotation(res, &k)) vo.cam2_in_cam1_per_rotation = step * k;
           } else {
             const double r = DegToRad(0.5);
             vo.rotation_covariance = r * r * Mat3::Identity();
@@ -236,6 +241,16 @@ VoIncrement FrameOdometry::Process(const FeatureSet& features, double t_s, Stead
   return vo;
 }
 
+bool FixTiltAgreesWithVertical(const Pose& fix, double fix_yaw_var_deg2, const VerticalEstimate& vertical,
+                               double fix_tilt_sigma_rad) {
+  if (!vertical.valid) return true;
+  const Vec3 fix_up = fix.world_from_cam.transpose() * Vec3::UnitZ();
+  const double angle = std::acos(std::clamp(fix_up.dot(vertical.up_in_cam), -1.0, 1.0));
+  const double yaw_var = DegToRad(1.0) * DegToRad(1.0) * std::max(0.0, fix_yaw_var_deg2);
+  const double var = vertical.sigma_rad * vertical.sigma_rad + yaw_var + fix_tilt_sigma_rad * fix_tilt_sigma_rad;
+  return angle * angle <= kTiltCheckChi2 * var;
+}
+
 TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& p) {
   TrackerOptions o;
   o.gate_chi2 = p.tracker_gate_chi2;
@@ -249,6 +264,7 @@ TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& p) {
   o.mag_bias_sigma_deg = p.tracker_mag_bias_sigma_deg;
   o.model_position_sigma_m = p.model_position_sigma_m;
   o.model_yaw_sigma_deg = p.model_yaw_sigma_deg;
+  o.vertical_couples_translation = p.tracker_vertical_coupling;
   return o;
 }
 
@@ -271,6 +287,11 @@ TrackingStage::TrackingStage(const RuntimeProfile& profile, const CameraInfo& ca
                              const PinholeCamera& undistorted, const Geodesy& geodesy)
     : seed_(profile.seed),
       feeds_prior_(profile.tracker_prior),
+      use_vertical_(profile.tracker_vertical),
+      vo_vertical_(profile.vo_vertical),
+      fix_tilt_sigma_rad_(DegToRad(profile.fix_tilt_sigma_deg)),
+      undistorted_(undistorted),
+      nominal_up_in_cam_((WorldFromBody(YawPitchRoll{}) * camera.body_from_cam).transpose() * Vec3::UnitZ()),
       geodesy_(geodesy),
       odometry_(profile.max_keypoints, undistorted, OdometryOptionsFromProfile(profile)),
       tracker_(TrackerOptionsFromProfile(profile), camera.body_from_cam) {}
@@ -279,21 +300,65 @@ void TrackingStage::RunOdometry(const PreparedFrame& frame, StageTimes* times) {
   StageClock clock;
   vo_ = VoIncrement{};
   vo_ran_ = true;
+  // The frame's vertical vanishing point, searched around the previous
+  // frame's (the up in camera axes changes only with the tilt, not the
+  // yaw), else the track's, else a level body's.
+  last_vertical_ = VerticalEstimate{};
+  if ((use_vertical_ || vo_vertical_ || fix_tilt_sigma_rad_ > 0) && !frame.bad && frame.vertical_edges.count > 0) {
+    Vec3 predicted = nominal_up_in_cam_;
+    double gate = DegToRad(15.0);
+    if (previous_vertical_.valid) {
+      predicted = previous_vertical_.up_in_cam;
+      gate = 3.0 * previous_vertical_.sigma_rad + DegToRad(5.0);
+    } else if (tracker_.tracking()) {
+      predicted = tracker_.predicted_up_in_cam();
+      gate = tracker_.vertical_search_gate_rad() + DegToRad(5.0);
+    }
+    last_vertical_ = vertical_.Estimate(frame.vertical_edges, undistorted_, predicted, gate);
+  }
   if (frame.bad || frame.over_budget || frame.features.size() == 0) {
     odometry_.Reset();
   } else {
     uint64_t rng = OdometrySeed(seed_, frame.frame_id);
-    vo_ = odometry_.Process(frame.features, frame.t_s, frame.deadline.at, rng);
+    VerticalPair pair;
+    const bool have_pair = vo_vertical_ && previous_vertical_.valid && last_vertical_.valid;
+    if (have_pair) {
+      pair.up1 = previous_vertical_.up_in_cam;
+      pair.cov1 = previous_vertical_.covariance;
+      pair.up2 = last_vertical_.up_in_cam;
+      pair.cov2 = last_vertical_.covariance;
+    }
+    vo_ = odometry_.Process(frame.features, frame.t_s, frame.deadline.at, rng, have_pair ? &pair : nullptr);
   }
+  previous_vertical_ = last_vertical_;
   clock.Lap(times, Stage::kOdometry);
 }
 
 void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTimes* times) {
   StageClock clock;
-  if (!vo_ran_) vo_ = VoIncrement{};
+  if (!vo_ran_) {
+    vo_ = VoIncrement{};
+    last_vertical_ = VerticalEstimate{};
+  }
   vo_ran_ = false;
   tracker_.Predict(frame.t_s, vo_);
+  last_vertical_applied_ = false;
+  if (use_vertical_ && last_vertical_.valid)
+    last_vertical_applied_ = tracker_.UpdateVertical(last_vertical_.up_in_cam, last_vertical_.covariance);
   last_had_fix_ = record->status == PoseStatus::kOk && record->source == PoseSource::kGlobal && record->has_pose;
+  // The tilt check while tracking only: there a refused fix leaves the
+  // frame its tracked pose; before a track exists the fix is the frame's
+  // only pose, and a tilted first fix is corrected by the vanishing point
+  // once the track runs (checking those too left tiny's frame 4, a fix
+  // 5 deg off in tilt, without any pose; zurich: one gross frame fewer).
+  if (last_had_fix_ && fix_tilt_sigma_rad_ > 0 && last_vertical_.valid && tracker_.tracking() &&
+      !FixTiltAgreesWithVertical(record->world_from_cam, record->covariance(3, 3), last_vertical_,
+                                 fix_tilt_sigma_rad_)) {
+    record->status = PoseStatus::kImplausible;  // rewritten below with the tracked pose
+    record->has_pose = false;
+    last_had_fix_ = false;
+    ++tilt_rejections_;
+  }
   last_decision_ = FixDecision::kPending;
   if (last_had_fix_) {
     Vec3 gps = Vec3::Zero();  // read only when have_gps

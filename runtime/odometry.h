@@ -40,6 +40,7 @@
 #include "runtime/profile.h"
 #include "runtime/relative_pose.h"
 #include "runtime/tracker.h"
+#include "runtime/vertical.h"
 
 namespace mavloc {
 
@@ -78,6 +79,7 @@ struct OdometryInfo {
   double step_ratio = 1;  // this step's length / the previous step's
   bool ambiguous = false; // planar twin found (resolved by the prior motion)
   bool distrusted = false; // estimated, but not passed on (min_unchained_inlier_ratio)
+  bool vertical_used = false; // both frames' vanishing points constrained the motion
   RelativePoseStatus status = RelativePoseStatus::kFailed;
 };
 
@@ -88,7 +90,10 @@ class FrameOdometry {
 
   // The VO from the previous frame to this one (invalid for the first), then
   // this frame becomes the previous. Never allocates, never throws.
-  VoIncrement Process(const FeatureSet& features, double t_s, SteadyTime deadline, uint64_t& rng);
+  // vertical (nullable): the world's up in the previous frame and this one
+  // (RelativePoseEstimator::Estimate).
+  VoIncrement Process(const FeatureSet& features, double t_s, SteadyTime deadline, uint64_t& rng,
+                      const VerticalPair* vertical = nullptr);
   // Forgets the previous frame (the next Process() gives no VO).
   void Reset();
 
@@ -122,6 +127,16 @@ class FrameOdometry {
   OdometryInfo info_;
 };
 
+// The frame's own vanishing point measures the camera's tilt without the
+// tile: a fix whose up in camera axes lies farther from it than 3 sigma
+// (2 dof: the vanishing point's sigma, the fix's yaw sigma as proxy for its
+// tilt's, and fix_tilt_sigma_rad, a good fix's own tilt error) is a wrong
+// pose however many inliers it has (small flight_00 frames 76-116: fixes
+// 0.6-1.6 m and 4-11 deg off, all in tilt). fix_yaw_var_deg2: the fix's yaw
+// variance (PoseRecord::covariance(3, 3)). True if they agree.
+bool FixTiltAgreesWithVertical(const Pose& fix, double fix_yaw_var_deg2, const VerticalEstimate& vertical,
+                               double fix_tilt_sigma_rad);
+
 // The filter options from the profile's tracker fields.
 TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& profile);
 OdometryOptions OdometryOptionsFromProfile(const RuntimeProfile& profile);
@@ -145,10 +160,24 @@ class TrackingStage {
   // Profile tracker_prior: the pipeline hands the fused pose to the
   // Localizer as the next frame's prior while tracking.
   bool feeds_prior() const { return feeds_prior_; }
+  // The last frame's vanishing-point tilt (profile tracker_vertical).
+  const VerticalEstimate& last_vertical() const { return last_vertical_; }
+  bool last_vertical_applied() const { return last_vertical_applied_; }
+  // Fixes refused because their tilt disagrees with the frame's vanishing point.
+  int tilt_rejections() const { return tilt_rejections_; }
 
  private:
   uint64_t seed_;
   bool feeds_prior_ = false;
+  bool use_vertical_ = false;     // profile tracker_vertical: the tracker's tilt update
+  bool vo_vertical_ = false;      // profile vo_vertical: the VO's rotation constrained
+  double fix_tilt_sigma_rad_ = 0; // profile fix_tilt_sigma_deg: the fix-versus-vanishing-point tilt check (0: off)
+  PinholeCamera undistorted_;
+  Vec3 nominal_up_in_cam_;        // a level body: the search's centre without anything better
+  VerticalEstimator vertical_;
+  VerticalEstimate last_vertical_, previous_vertical_;
+  bool last_vertical_applied_ = false;
+  int tilt_rejections_ = 0;
   const Geodesy& geodesy_;
   FrameOdometry odometry_;
   Tracker tracker_;

@@ -56,10 +56,19 @@ class Emitter {
       if (tracking_) {
         const OdometryInfo& vo = tracking_->odometry_info();
         const Tracker& tr = tracking_->tracker();
-        std::fprintf(stderr, "  vo: %s%s matches=%d inliers=%d shared=%d chain=%d step_ratio=%.3f; track: %s%s%s scale=%.3f\n",
-                     ToString(vo.status), vo.distrusted ? " (distrusted)" : vo.ambiguous ? " (planar, resolved)" : "", vo.matches, vo.inliers, vo.shared_points, vo.chain_kept ? 1 : 0,
+        std::fprintf(stderr, "  vo: %s%s%s matches=%d inliers=%d shared=%d chain=%d step_ratio=%.3f; track: %s%s%s scale=%.3f\n",
+                     ToString(vo.status), vo.distrusted ? " (distrusted)" : vo.ambiguous ? " (planar, resolved)" : "",
+                     vo.vertical_used ? " (vertical)" : "", vo.matches, vo.inliers, vo.shared_points, vo.chain_kept ? 1 : 0,
                      vo.step_ratio, ToString(tr.state()), tracking_->last_had_fix() ? " fix=" : "",
                      tracking_->last_had_fix() ? ToString(tracking_->last_fix_decision()) : "", tr.scale());
+        const VerticalEstimate& v = tracking_->last_vertical();
+        if (v.valid) {
+          const Vec3 up_w = tr.world_from_cam().world_from_cam * v.up_in_cam;  // after the update
+          std::fprintf(stderr, "  vertical: %s support=%d sigma=%.2f deg up=(%.5f %.5f %.5f) residual=%.2f deg\n",
+                       tracking_->last_vertical_applied() ? "applied" : "gated out", v.support, RadToDeg(v.sigma_rad),
+                       v.up_in_cam.x(), v.up_in_cam.y(), v.up_in_cam.z(),
+                       RadToDeg(std::acos(std::clamp(up_w.z(), -1.0, 1.0))));
+        }
       }
     }
   }

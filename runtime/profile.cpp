@@ -74,6 +74,10 @@ void VisitFields(P& p, F&& f) {
   f("tracker_gps_sigma_m", p.tracker_gps_sigma_m);
   f("tracker_gps_height_sigma_m", p.tracker_gps_height_sigma_m);
   f("tracker_prior", p.tracker_prior);
+  f("tracker_vertical", p.tracker_vertical);
+  f("vo_vertical", p.vo_vertical);
+  f("tracker_vertical_coupling", p.tracker_vertical_coupling);
+  f("fix_tilt_sigma_deg", p.fix_tilt_sigma_deg);
   f("tracker_max_gap_s", p.tracker_max_gap_s);
   f("tracker_max_position_sigma_m", p.tracker_max_position_sigma_m);
   f("tracker_init_min_baseline_m", p.tracker_init_min_baseline_m);

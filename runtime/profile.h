@@ -115,6 +115,10 @@ struct RuntimeProfile {
   int tracker_max_rejected_streak = 4;   // this many rejected fixes in a row that agree with each other: track lost
   double tracker_gps_sigma_m = 4.0;      // GPS horizontal sigma per axis for the start gate; 0: GPS not used
   bool tracker_prior = true;             // the fused pose is the next frame's candidate prior while tracking
+  bool tracker_vertical = true;          // pitch/roll from the vertical vanishing point (runtime/vertical.h)
+  bool tracker_vertical_coupling = true; // the tilt correction also moves the VO step (TrackerOptions::vertical_couples_translation)
+  double fix_tilt_sigma_deg = 1.0;       // fix tilt vs the frame's vanishing point (runtime/odometry.h); 0: off
+  bool vo_vertical = false;              // the VO's rotation constrained by both frames' vanishing points
   double tracker_gps_height_sigma_m = 1.6;  // GPS height check (runtime/tracker.h GpsHeightCheck); 0: off
   double tracker_max_gap_s = 30.0;       // no accepted fix for this long: track lost
   double tracker_max_position_sigma_m = 7.0;   // larger position 1-sigma: track lost (docs/tracking.md, session 6)

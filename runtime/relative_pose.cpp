@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <Eigen/SVD>
 
@@ -73,8 +74,48 @@ struct RelativeData {
 
 // Levenberg-Marquardt on the signed Sampson residuals of the given points.
 // Returns false if the normal equations are singular at the start.
+// The vertical constraint in the units of the Sampson residuals: the
+// whitened tangent components of R up1 - up2, times sigma_n (the image
+// noise in normalised units), so that both kinds of residual share one
+// cost and one covariance scale.
+struct VerticalResidual {
+  Vec3 a, b;                  // tangent basis at up2
+  Eigen::Matrix2d whiten;     // sigma_n * S^-1/2
+  Vec3 up1;
+};
+
+bool MakeVerticalResidual(const VerticalPair& v, const Mat3& rotation, double sigma_n, VerticalResidual* out) {
+  TangentBasis(v.up2, &out->a, &out->b);
+  Eigen::Matrix<double, 3, 2> T;
+  T.col(0) = out->a;
+  T.col(1) = out->b;
+  const Eigen::Matrix2d S = T.transpose() * (rotation * v.cov1 * rotation.transpose() + v.cov2) * T;
+  const Eigen::LLT<Eigen::Matrix2d> llt(S);
+  if (llt.info() != Eigen::Success || !(S.determinant() > 0)) return false;
+  // S^-1 = L^-T L^-1: whiten by L^-1.
+  out->whiten = sigma_n * llt.matrixL().solve(Eigen::Matrix2d::Identity());
+  out->up1 = v.up1;
+  return out->whiten.allFinite();
+}
+
+// Residual (2) and its Jacobian (2x5) at motion m; R' = R exp(omega):
+// d(R' up1)/d omega = -R [up1]x; the translation does not enter.
+Eigen::Vector2d VerticalResidualWithJacobian(const VerticalResidual& v, const RelativeMotion& m, const Vec3& up2,
+                                             Eigen::Matrix<double, 2, 5>* J) {
+  const Vec3 d = m.rotation * v.up1 - up2;
+  Eigen::Matrix<double, 2, 3> T;
+  T.row(0) = v.a.transpose();
+  T.row(1) = v.b.transpose();
+  if (J) {
+    J->setZero();
+    J->leftCols<3>() = v.whiten * T * (-m.rotation * Skew(v.up1));
+  }
+  return v.whiten * (T * d);
+}
+
 bool RefineMotion(const Vec3* x1, const Vec3* x2, const int* idx, int k, int iterations, RelativeMotion* m,
-                  Mat5* jtj_out, double* cost_out) {
+                  Mat5* jtj_out, double* cost_out, const VerticalResidual* vertical = nullptr,
+                  const Vec3* up2 = nullptr) {
   auto normal_equations = [&](const RelativeMotion& mo, Mat5* jtj, Vec5* jtr) {
     jtj->setZero();
     jtr->setZero();
@@ -87,6 +128,13 @@ bool RefineMotion(const Vec3* x1, const Vec3* x2, const int* idx, int k, int ite
       jtj->noalias() += J.transpose() * J;
       jtr->noalias() += J.transpose() * r;
       cost += r * r;
+    }
+    if (vertical != nullptr) {
+      Eigen::Matrix<double, 2, 5> Jv;
+      const Eigen::Vector2d e = VerticalResidualWithJacobian(*vertical, mo, *up2, &Jv);
+      jtj->noalias() += Jv.transpose() * Jv;
+      jtr->noalias() += Jv.transpose() * e;
+      cost += e.squaredNorm();
     }
     return cost;
   };
@@ -343,6 +391,28 @@ void TangentBasis(const Vec3& t, Vec3* b1, Vec3* b2) {
   *b2 = u.cross(*b1);
 }
 
+bool CentreMotionPerRotation(const RelativePoseResult& r, Mat3* out) {
+  out->setZero();
+  if (r.status != RelativePoseStatus::kOk || !r.covariance_valid) return false;
+  const Mat3 C_ww = r.covariance.topLeftCorner<3, 3>();
+  const Eigen::LDLT<Mat3> ww(C_ww);
+  if (ww.info() != Eigen::Success || !ww.isPositive()) return false;
+  // d = C_d,omega C_omega,omega^-1 omega: the translation's regression on the rotation.
+  const Eigen::Matrix<double, 2, 3> d_per_omega = ww.solve(r.covariance.block<3, 2>(0, 3)).transpose();
+  Vec3 b1, b2;
+  TangentBasis(r.motion.translation, &b1, &b2);
+  Eigen::Matrix<double, 3, 2> B;
+  B.col(0) = b1;
+  B.col(1) = b2;
+  const Mat3& R = r.motion.rotation;
+  const Vec3 c = -(R.transpose() * r.motion.translation);
+  // c(omega, d) = -(R exp(omega))^T (t + B d) = c + [c]x omega - R^T B d to first order.
+  const Mat3 k = Skew(c) - R.transpose() * B * d_per_omega;
+  if (!k.allFinite()) return false;
+  *out = k;
+  return true;
+}
+
 RelativeMotion ApplyRelativeIncrement(const RelativeMotion& m, const Vec5& p) {
   RelativeMotion r;
   const Vec3 omega = p.head<3>();
@@ -431,7 +501,8 @@ RelativePoseEstimator::RelativePoseEstimator(int max_correspondences)
 
 RelativePoseResult RelativePoseEstimator::Estimate(const Vec2* x1, const Vec2* x2, int n,
                                                    const RelativePoseOptions& o, SteadyTime deadline,
-                                                   uint64_t& rng, uint8_t* inlier_mask, const RelativeMotion* prior) {
+                                                   uint64_t& rng, uint8_t* inlier_mask, const RelativeMotion* prior,
+                                                   const VerticalPair* vertical) {
   RelativePoseResult res;
   if (n > capacity_) {
     res.status = RelativePoseStatus::kCapacity;
@@ -567,10 +638,19 @@ RelativePoseResult RelativePoseEstimator::Estimate(const Vec2* x1, const Vec2* x
   Mat5 jtj = Mat5::Zero();
   double cost = 0;
   RelativeMotion refined = m;
+  const double sigma_n = (o.sigma_px > 0 ? o.sigma_px : 0.7) / o.focal_px;
+  VerticalResidual vres;
+  bool use_vertical = false;
+  if (vertical != nullptr && MakeVerticalResidual(*vertical, m.rotation, sigma_n, &vres)) {
+    const Eigen::Vector2d e = VerticalResidualWithJacobian(vres, m, vertical->up2, nullptr) / sigma_n;
+    use_vertical = e.squaredNorm() <= o.vertical_gate_chi2;
+  }
   if (count >= 6 && RefineMotion(h1_.data(), h2_.data(), inliers_.data(), count, o.final_refine_iterations,
-                                 &refined, &jtj, &cost)) {
+                                 &refined, &jtj, &cost, use_vertical ? &vres : nullptr,
+                                 use_vertical ? &vertical->up2 : nullptr)) {
     m = refined;
   }
+  res.vertical_used = use_vertical;
   count = 0;
   double sum_sq = 0;
   for (int i = 0; i < n; ++i) {
@@ -600,6 +680,11 @@ RelativePoseResult RelativePoseEstimator::Estimate(const Vec2* x1, const Vec2* x
     if (!std::isfinite(r)) continue;
     jtj.noalias() += J.transpose() * J;
     rss += r * r;
+  }
+  if (use_vertical) {
+    Eigen::Matrix<double, 2, 5> Jv;
+    VerticalResidualWithJacobian(vres, m, vertical->up2, &Jv);
+    jtj.noalias() += Jv.transpose() * Jv;
   }
   const double sigma_n2 = o.sigma_px > 0 ? (o.sigma_px / o.focal_px) * (o.sigma_px / o.focal_px)
                                          : rss / std::max(1, count - 5);

@@ -126,6 +126,9 @@ struct RelativePoseOptions {
   double rotation_only_inlier_ratio = 0.9;
   int ambiguity_samples = 16;            // inlier samples searched for a second motion; 0: off
   double ambiguity_support_ratio = 0.9;  // a second motion with this share of the support: ambiguous
+  // A VerticalPair farther from the RANSAC's motion than this (2 dof, on
+  // the pair's own covariance) is not used: a wrong vanishing point.
+  double vertical_gate_chi2 = 25.0;
 
   // Empty if valid, else the reason (names the field).
   std::string Check() const;
@@ -139,6 +142,7 @@ struct RelativePoseResult {
   int rotation_only_inliers = 0;  // inliers of the rotation-only model
   bool ambiguous = false;         // a second motion explains the data about as well (planar scene)
   bool resolved_by_prior = false; // ... and the prior picked one of the two
+  bool vertical_used = false;     // the VerticalPair constrained the refinement
   RelativeMotion motion;          // translation valid only for kOk
   double rms_px = 0;              // RMS Sampson error of the inliers, pixels
   bool covariance_valid = false;
@@ -146,6 +150,30 @@ struct RelativePoseResult {
   // the 3x3 rotation block applies to kNoParallax too (rotation-only fit).
   Mat5 covariance = Mat5::Zero();
   Mat3 translation_covariance = Mat3::Zero();  // of the unit t, = B C_d B^T
+};
+
+// How the camera-centre motion c = -R^T t (unit baseline, camera-1 axes) of
+// an estimate co-varies with its rotation: dc/d omega along the estimate's
+// own correlations, [c]x - R^T B C_d,omega C_omega,omega^-1 from the (omega,
+// d1, d2) covariance (B the tangent basis of t). In a narrow view of a
+// near-planar scene a pitch and a climb move the image alike, and this is
+// the direction in which the five-point trades one for the other; when
+// another sensor corrects the rotation by omega, c moves by about this times
+// omega (Tracker::UpdateVertical). False (and *out zero) without a valid
+// covariance or for a non-kOk result.
+bool CentreMotionPerRotation(const RelativePoseResult& result, Mat3* out);
+
+// The world's up seen in both frames (runtime/vertical.h: the vertical
+// vanishing point), unit vectors in camera axes with their covariances
+// (rad^2, rank 2). A motion must carry up1 onto up2: R up1 = up2. The
+// final refinement adds that as two residuals (the tangent components of
+// R up1 - up2 at up2, weighted by the two covariances), so the
+// rotation/translation ambiguity of a narrow view of a near-planar scene
+// (a climb taken for a pitch, small's flight_00 frames 40-57) is resolved
+// by the vertical instead of by the noise; the covariance includes them.
+struct VerticalPair {
+  Vec3 up1 = Vec3::UnitZ(), up2 = Vec3::UnitZ();
+  Mat3 cov1 = Mat3::Zero(), cov2 = Mat3::Zero();
 };
 
 class RelativePoseEstimator {
@@ -159,9 +187,13 @@ class RelativePoseEstimator {
   // (nullable): the expected motion, to resolve a planar ambiguity (a zero
   // prior translation: compare the rotations only). Never
   // throws, never allocates; deterministic for a given rng state.
+  // vertical (nullable): both frames' up, used by the final refinement
+  // unless the RANSAC's motion disagrees with it beyond the gate
+  // (vertical_gate_chi2 against the two covariances);
+  // RelativePoseResult::vertical_used says whether it was.
   RelativePoseResult Estimate(const Vec2* x1, const Vec2* x2, int n, const RelativePoseOptions& options,
                               SteadyTime deadline, uint64_t& rng, uint8_t* inlier_mask,
-                              const RelativeMotion* prior = nullptr);
+                              const RelativeMotion* prior = nullptr, const VerticalPair* vertical = nullptr);
 
  private:
   int capacity_;

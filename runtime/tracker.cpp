@@ -6,6 +6,7 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 
 namespace mavloc {
 namespace {
@@ -234,6 +235,8 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
   Mat6 F = Mat6::Identity();
   Mat6 Q = Mat6::Zero();
   const double s = x_(4);
+  step_coupling_valid_ = false;
+  const double tilt_var_before = tilt_var_;
   if (vo.rotation_valid) {
     const Mat3 W_new = W * vo.cam2_from_cam1.transpose();
     const YawPitchRoll ypr = YawPitchRollFromWorldFromBody(W_new * body_from_cam_.transpose());
@@ -272,6 +275,13 @@ void Tracker::Predict(double t_s, const VoIncrement& vo) {
                                (o_.vo_step_sigma * s) * (o_.vo_step_sigma * s) * v * v.transpose();
     Q(4, 4) += s * s * vo.scale_relative_variance;
     if (dt > 0) velocity_m_per_s_ = s * v / dt;
+    if (vo.rotation_valid && o_.vertical_couples_translation && vo.cam2_in_cam1_per_rotation.allFinite()) {
+      // omega on camera 1 = -W1^T (world rotation of camera 2): dp = -s W1 K W1^T dtheta.
+      step_position_per_rotation_ = -s * W * vo.cam2_in_cam1_per_rotation * W.transpose();
+      step_tilt_var_ = tilt_var_ - tilt_var_before;
+      step_length_m_ = s * vo.cam2_in_cam1.norm();
+      step_coupling_valid_ = step_tilt_var_ > 0 && step_position_per_rotation_.allFinite();
+    }
   } else if (vo.rotation_valid) {
     // No parallax: (almost) no translation; half the no-VO noise.
     const double q = 0.5 * o_.no_vo_speed_sigma_m_per_s * dt;
@@ -456,6 +466,55 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Vec3
   init_vo_var_ = 0;
   init_vo_broken_ = false;
   return FixDecision::kPending;
+}
+
+Vec3 Tracker::predicted_up_in_cam() const { return world_from_cam().world_from_cam.transpose() * Vec3::UnitZ(); }
+
+double Tracker::vertical_search_gate_rad() const {
+  // 3 sigma of the propagated tilt, at least 2 deg (the measurement's own
+  // spread and a tilt variance that is a little optimistic), at most 15.
+  return std::clamp(3.0 * std::sqrt(tilt_var_), DegToRad(2.0), DegToRad(15.0));
+}
+
+bool Tracker::UpdateVertical(const Vec3& up_in_cam, const Mat3& covariance) {
+  if (state_ != TrackState::kTracking || !up_in_cam.allFinite() || !(up_in_cam.norm() > 0) ||
+      !covariance.allFinite())
+    return false;
+  const Mat3 W = world_from_cam().world_from_cam;
+  const Vec3 up_w = (W * up_in_cam).normalized();
+  // The rotation taking the measured up (in the track's world axes) onto
+  // the true up: a horizontal rotation vector, up_w x e_z = (up_y, -up_x, 0).
+  const Vec3 delta(up_w.y(), -up_w.x(), 0.0);
+  const double angle = std::atan2(delta.norm(), up_w.z());
+  const Mat3 cov_w = W * covariance * W.transpose();
+  const double meas_var =
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(cov_w.topLeftCorner<2, 2>()).eigenvalues()(1);
+  if (!(meas_var > 0)) return false;
+  const double total = tilt_var_ + meas_var;
+  if (!(angle * angle <= o_.vertical_gate_chi2 * total)) {
+    ++vertical_rejections_;
+    return false;
+  }
+  const double w = tilt_var_ / total;
+  if (angle > 1e-12) {
+    if (step_coupling_valid_) {
+      // The part of the correction this frame's VO step can own moves its
+      // camera-centre step along the step's rotation/translation correlation.
+      const double owned = std::min(w * angle, o_.vertical_coupling_max_sigma * std::sqrt(step_tilt_var_));
+      Vec3 dp = step_position_per_rotation_ * (owned * delta.normalized());
+      const double max_dp = std::tan(DegToRad(o_.vertical_coupling_max_turn_deg)) * step_length_m_;
+      if (dp.norm() > max_dp) dp *= max_dp / dp.norm();
+      x_.head<3>() += dp;
+      step_coupling_valid_ = false;
+    }
+    const Mat3 W_new = Eigen::AngleAxisd(w * angle, delta.normalized()).toRotationMatrix() * W;
+    const YawPitchRoll ypr = YawPitchRollFromWorldFromBody(W_new * body_from_cam_.transpose());
+    pitch_deg_ = ypr.pitch_deg;
+    roll_deg_ = ypr.roll_deg;
+  }
+  tilt_var_ = std::min(tilt_var_, std::max(tilt_var_ * (1.0 - w), meas_var));
+  ++vertical_updates_;
+  return true;
 }
 
 bool Tracker::UpdateMagnetometer(double mag_yaw_deg) {

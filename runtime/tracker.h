@@ -70,6 +70,7 @@ using Vec6 = Eigen::Matrix<double, 6, 1>;
 struct TrackerOptions {
   double gate_chi2 = 16.25;          // 4 dof, 3 sigma (99.73%)
   double mag_gate_chi2 = 9.0;        // 1 dof, 3 sigma
+  double vertical_gate_chi2 = 11.83; // 2 dof, 3 sigma (99.73%): the vanishing-point tilt
   int max_rejected_streak = 4;       // this many agreeing rejected fixes in a row: lost (<= kMaxStreak)
   double streak_agreement_chi2 = 14.16;  // 3 dof, 3 sigma: rejected fixes "agree"
   // GPS gate for fixes that start a track: horizontal sigma of the GPS fix
@@ -125,6 +126,17 @@ struct TrackerOptions {
   // is applied to that prediction. Off: the track keeps a wrong VO step and
   // rejects the right fixes until the streak ends it.
   bool undo_vo_on_rejected_fix = true;
+  // A vanishing-point tilt correction (UpdateVertical) also corrects the
+  // frame's VO step of the camera centre along the five-point's own
+  // rotation/translation correlation (VoIncrement::cam2_in_cam1_per_rotation):
+  // in front of a facade a climb taken for a pitch leaves the height right
+  // only while the tilt is wrong, so correcting the tilt alone moves the
+  // height off. At most vertical_coupling_max_sigma sigma of the step's own
+  // rotation noise is put on the step (a larger correction is older tilt
+  // error, not this step's).
+  bool vertical_couples_translation = true;
+  double vertical_coupling_max_sigma = 3.0;
+  double vertical_coupling_max_turn_deg = 10.0;  // the step's direction moves at most this much
   // Without VO: constant velocity and yaw rate from the last VO step, with this noise.
   double no_vo_speed_sigma_m_per_s = 1.5;
   double no_vo_yaw_rate_sigma_deg_per_s = 30.0;  // a drone turns up to ~30 deg/s
@@ -141,6 +153,13 @@ struct VoIncrement {
   Vec3 cam2_in_cam1 = Vec3::Zero();           // centre of camera 2 in camera 1, VO units
   Mat3 cam2_in_cam1_covariance = Mat3::Zero();  // VO units^2
   double scale_relative_variance = 0;         // of this step's unit against the chain (adds to s)
+  // How the estimate's camera-centre motion co-varies with its rotation:
+  // d cam2_in_cam1 / d omega (VO units per rad, camera-1 axes), the
+  // regression C_c,omega C_omega,omega^-1 of the five-point's covariance.
+  // Large in a narrow view of a near-planar scene, where a pitch and a climb
+  // move the image alike; used when another sensor corrects the rotation
+  // (Tracker::UpdateVertical). Zero: unknown.
+  Mat3 cam2_in_cam1_per_rotation = Mat3::Zero();
 };
 
 enum class TrackState : uint8_t {
@@ -211,6 +230,17 @@ class Tracker {
                         const Vec3* gps_enu = nullptr);
   // Magnetometer body yaw in degrees; false if not tracking or gated out.
   bool UpdateMagnetometer(double mag_yaw_deg);
+  // The world's up measured in camera axes (runtime/vertical.h, the
+  // frame's vertical vanishing point) with its covariance (rad^2): pitch and
+  // roll move toward it by the variances (tilt_variance against the
+  // measurement's largest), gated at vertical_gate_chi2. The tilt variance
+  // never drops below the measurement's: consecutive frames see the same
+  // edges, so their errors do not average out. False if not tracking or
+  // gated out.
+  bool UpdateVertical(const Vec3& up_in_cam, const Mat3& covariance);
+  // The track's up in camera axes and the gate (rad) to look for it in.
+  Vec3 predicted_up_in_cam() const;
+  double vertical_search_gate_rad() const;
   // Forgets the track (keeps the scale memory).
   void Lose();
 
@@ -235,6 +265,8 @@ class Tracker {
   int vo_steps_undone() const { return vo_steps_undone_; }
   // Fixes rejected by the GPS height check.
   int height_rejections() const { return height_rejections_; }
+  int vertical_updates() const { return vertical_updates_; }
+  int vertical_rejections() const { return vertical_rejections_; }
 
  private:
   void StartTrack(const Pose& world_from_cam, const Mat4& cov_rad, double scale, double scale_var);
@@ -264,6 +296,14 @@ class Tracker {
   int vo_steps_undone_ = 0;
   GpsHeightCheck height_check_;
   int height_rejections_ = 0;
+  int vertical_updates_ = 0, vertical_rejections_ = 0;
+  // The last Predict's VO step, for UpdateVertical's coupling: metres of
+  // position per rad of world rotation of camera 2 (s W1 K W1^T), the step's
+  // tilt variance; valid until the next Predict or a vertical update.
+  Mat3 step_position_per_rotation_ = Mat3::Zero();
+  double step_tilt_var_ = 0;
+  double step_length_m_ = 0;
+  bool step_coupling_valid_ = false;
   TrackState state_ = TrackState::kWaiting;
   double t_s_ = 0;
   bool have_time_ = false;

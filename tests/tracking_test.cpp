@@ -336,6 +336,116 @@ TEST(RelativePose, CoplanarPointsWithTranslationWork) {
   EXPECT_FALSE(est.Estimate(g.x1.data(), g.x2.data(), 200, o, SteadyTime::max(), rng, mask.data()).ambiguous);
 }
 
+// A facade filling the view, a small baseline: the rotation about the
+// camera's x axis trades against the vertical translation (small's
+// flight_00 frames 40-57 took a climb for a pitch). Both frames' up
+// (vanishing points, 0.3 deg noise) pins the tilt part of the rotation.
+TEST(RelativePose, BothFramesUpConstrainTheRotationOfAPlanarScene) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  RelativePoseEstimator est(300);
+  RelativePoseOptions o;
+  o.focal_px = 500;
+  std::vector<uint8_t> mask(300);
+  double sum_free = 0, sum_vertical = 0;
+  int used = 0;
+  const int trials = 20;
+  for (int trial = 0; trial < trials; ++trial) {
+    const Scene s = MakeScene(rng, 200, 0.7, 0.1, 500, true, false);
+    RelativeMotion prior;
+    prior.rotation = s.R;
+    prior.translation = s.t.normalized();
+    const RelativePoseResult free_fit =
+        est.Estimate(s.x1.data(), s.x2.data(), 200, o, SteadyTime::max(), rng, mask.data(), &prior);
+    ASSERT_EQ(free_fit.status, RelativePoseStatus::kOk) << trial;
+    VerticalPair v;
+    v.up1 = RandomRotation(rng, DegToRad(180)) * Vec3::UnitZ();
+    v.up2 = s.R * v.up1;
+    const double sigma = DegToRad(0.3);
+    auto noisy = [&](const Vec3& u, Mat3* cov) {
+      Vec3 a, b;
+      TangentBasis(u, &a, &b);
+      *cov = sigma * sigma * (a * a.transpose() + b * b.transpose());
+      return Vec3((u + sigma * (RandomGaussian(rng) * a + RandomGaussian(rng) * b)).normalized());
+    };
+    v.up1 = noisy(v.up1, &v.cov1);
+    v.up2 = noisy(v.up2, &v.cov2);
+    const RelativePoseResult fit =
+        est.Estimate(s.x1.data(), s.x2.data(), 200, o, SteadyTime::max(), rng, mask.data(), &prior, &v);
+    ASSERT_EQ(fit.status, RelativePoseStatus::kOk) << trial;
+    used += fit.vertical_used ? 1 : 0;
+    sum_free += RotationAngleDeg(free_fit.motion.rotation, s.R);
+    sum_vertical += RotationAngleDeg(fit.motion.rotation, s.R);
+  }
+  std::printf("mean rotation error %.3f deg free, %.3f deg with both frames' up (%d of %d used)\n",
+              sum_free / trials, sum_vertical / trials, used, trials);
+  // Measured: 0.25 -> 0.22 deg at the default seed; the synthetic planar
+  // scene does not show the 0.5-0.8 deg per step of small's real frames.
+  EXPECT_GE(used, trials - 2);
+  EXPECT_LT(sum_vertical, sum_free);
+}
+
+// A narrow view of a facade (fronto-parallel, 6 m away, 0.2 m relief, the
+// 640 x 360 camera's field of view) while the camera moves sideways and
+// climbs a little: a pitch and a climb move the image almost alike, and the
+// five-point's errors of the camera-centre motion and of the rotation go
+// together. CentreMotionPerRotation must predict that trade: the centre's
+// error minus the part it predicts from the rotation's error is much
+// smaller than the centre's error (randomised noise and motions).
+TEST(RelativePose, CentreMotionPerRotationPredictsThePitchClimbTradeOfAFacade) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  const double focal = 558, noise_px = 0.7;
+  RelativePoseEstimator est(300);
+  RelativePoseOptions o;
+  o.focal_px = focal;
+  o.sigma_px = noise_px;
+  std::vector<uint8_t> mask(300);
+  double sum_c = 0, sum_residual = 0, sum_rot_deg = 0;
+  int n = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    const Mat3 R = RandomRotation(rng, DegToRad(2.0));                     // cam2_from_cam1
+    const Vec3 c = Vec3(1.0, RandomUniform(rng, -0.15, 0.15), RandomUniform(rng, -0.1, 0.1)).normalized();
+    const Vec3 t = -(R * c);
+    std::vector<Vec2> x1, x2;
+    while (x1.size() < 250) {
+      const Vec2 u(RandomUniform(rng, -0.55, 0.55), RandomUniform(rng, -0.3, 0.3));
+      const double depth = 6.0 + RandomUniform(rng, -0.2, 0.2);
+      const Vec3 X1 = depth * Vec3(u.x(), u.y(), 1);
+      const Vec3 X2 = R * X1 + t;
+      const Vec2 v(X2.x() / X2.z(), X2.y() / X2.z());
+      if (std::abs(v.x()) > 0.57 || std::abs(v.y()) > 0.32) continue;
+      x1.push_back(u + (noise_px / focal) * Vec2(RandomGaussian(rng), RandomGaussian(rng)));
+      x2.push_back(v + (noise_px / focal) * Vec2(RandomGaussian(rng), RandomGaussian(rng)));
+    }
+    RelativeMotion prior;
+    prior.rotation = R;
+    prior.translation = t;
+    const RelativePoseResult r = est.Estimate(x1.data(), x2.data(), static_cast<int>(x1.size()), o,
+                                              SteadyTime::max(), rng, mask.data(), &prior);
+    ASSERT_EQ(r.status, RelativePoseStatus::kOk) << trial;
+    Mat3 K;
+    ASSERT_TRUE(CentreMotionPerRotation(r, &K)) << trial;
+    // R_est = R exp(omega): the estimate's rotation error in camera-1 axes.
+    const Eigen::AngleAxisd e(R.transpose() * r.motion.rotation);
+    const Vec3 omega = e.angle() * e.axis();
+    const Vec3 c_est = -(r.motion.rotation.transpose() * r.motion.translation);
+    const Vec3 dc = c_est - c;
+    sum_c += dc.squaredNorm();
+    sum_residual += (dc - K * omega).squaredNorm();
+    sum_rot_deg += RadToDeg(e.angle());
+    ++n;
+  }
+  const double rms_c = std::sqrt(sum_c / n), rms_residual = std::sqrt(sum_residual / n);
+  std::printf("facade view: rotation error %.3f deg mean; centre error RMS %.4f, after the predicted trade %.4f\n",
+              sum_rot_deg / n, rms_c, rms_residual);
+  EXPECT_LT(rms_residual, 0.35 * rms_c);  // measured 0.14-0.22 at seeds 1-5
+  // Not the identity of a failed estimate: the unit centre is found to a few degrees.
+  EXPECT_LT(rms_c, 0.1);
+}
+
 TEST(RelativePose, BadInputIsRefused) {
   RelativePoseEstimator est(10);
   RelativePoseOptions o;
@@ -757,6 +867,55 @@ TEST(Tracker, AWeakFixDoesNotImposeItsTilt) {
   EXPECT_LT(std::abs(AxisElevationDeg(tr.world_from_cam()) - AxisElevationDeg(f.truth[k])), 6.0);
 }
 
+// The vanishing-point tilt (runtime/vertical.h) is a measurement of pitch
+// and roll: a tilt the VO chain got wrong by 8 deg (inside the tilt
+// variance's 3 sigma) moves to the measured one; a measurement 6 sigma
+// off the track is gated out and changes nothing.
+TEST(Tracker, VerticalMeasurementCorrectsADriftedTiltAndGrossOnesAreGated) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  TrackerOptions o;
+  const Flight f = MakeFlight(rng, 200);
+  Tracker tr(o, BodyFromCamDefault());
+  RunUntil(rng, f, 101, o, &tr);
+  ASSERT_TRUE(tr.tracking());
+  const size_t k = 101;
+  // This step's VO noise is large (a turn's, 4 deg), so the tilt variance
+  // covers the drift below.
+  o.vo_yaw_sigma_deg = 4.0;
+  tr = Tracker(o, BodyFromCamDefault());
+  RunUntil(rng, f, 101, o, &tr);
+  ASSERT_TRUE(tr.tracking());
+  VoIncrement vo = NoisyVo(rng, f.truth[k - 1], f.truth[k], o);
+  // The step's rotation tips the camera 8 deg about its x axis.
+  vo.cam2_from_cam1 = Eigen::AngleAxisd(DegToRad(8.0), Vec3::UnitX()).toRotationMatrix() * vo.cam2_from_cam1;
+  tr.Predict(f.t[k], vo);
+  const double drift = std::abs(AxisElevationDeg(tr.world_from_cam()) - AxisElevationDeg(f.truth[k]));
+  ASSERT_GT(drift, 6.0);
+  const Vec3 true_up = f.truth[k].world_from_cam.transpose() * Vec3::UnitZ();
+  Mat3 cov = Mat3::Identity() - true_up * true_up.transpose();
+  cov *= DegToRad(0.5) * DegToRad(0.5);
+  // Gross: 15 deg about an axis normal to the track's up.
+  const Vec3 track_up = tr.predicted_up_in_cam();
+  const Vec3 axis = track_up.cross(Vec3::UnitX()).normalized();
+  const double tilt_sigma_deg = RadToDeg(std::sqrt(tr.tilt_variance()));
+  ASSERT_GT(3.0 * tilt_sigma_deg, drift);  // the measurement of the truth is inside the gate
+  const Vec3 gross_up = Eigen::AngleAxisd(DegToRad(std::max(25.0, 6.0 * tilt_sigma_deg)), axis) * track_up;
+  const double before_var = tr.tilt_variance();
+  EXPECT_FALSE(tr.UpdateVertical(gross_up, cov));
+  EXPECT_EQ(tr.tilt_variance(), before_var);
+  EXPECT_EQ(tr.vertical_rejections(), 1);
+  ASSERT_TRUE(tr.UpdateVertical(true_up, cov));
+  const double after = std::abs(AxisElevationDeg(tr.world_from_cam()) - AxisElevationDeg(f.truth[k]));
+  std::printf("tilt error %.2f deg -> %.2f deg; tilt sigma %.2f -> %.2f deg\n", drift, after,
+              RadToDeg(std::sqrt(before_var)), RadToDeg(std::sqrt(tr.tilt_variance())));
+  EXPECT_LT(after, 1.5);
+  // Never more confident than one measurement (consecutive frames share their edges).
+  EXPECT_GE(tr.tilt_variance(), 0.99 * DegToRad(0.5) * DegToRad(0.5));
+  EXPECT_LT(tr.tilt_variance(), before_var);
+}
+
 // Look-alike facades: confident wrong fixes, each somewhere else (another
 // building's copy of the facade). They disagree with each other, so they do
 // not end a track that VO carries, however many in a row; a right fix is
@@ -834,6 +993,85 @@ Pose StartLevelTrack(Tracker* tr, const Mat4& cov) {
   tr->Predict(1.5, ahead);
   EXPECT_EQ(tr->UpdateFix(second, cov), FixDecision::kInitialised);
   return start;
+}
+
+// A VO step in front of a facade that took a climb for a pitch: its rotation
+// is off by eps about the camera's x axis and its centre motion by K eps,
+// K its own correlation (VoIncrement::cam2_in_cam1_per_rotation). The
+// vanishing point corrects the tilt; with the coupling the step's climb comes
+// back (the position lands on the truth), without it the height stays off by
+// the step's error. A correction too large for the step is clamped to 10 deg
+// of its direction.
+TEST(Tracker, VerticalCorrectionMovesTheVoStepAlongItsCorrelation) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  Mat4 cov = Mat4::Zero();
+  cov.diagonal() << 0.04, 0.04, 0.04, 0.25;
+  for (int trial = 0; trial < 20; ++trial) {
+    double errors[2] = {0, 0};
+    Vec3 moved[2];
+    for (int coupled = 0; coupled < 2; ++coupled) {
+      TrackerOptions o;
+      o.vo_yaw_sigma_deg = 2.0;  // a step's tilt noise that covers the error below
+      o.vertical_couples_translation = coupled == 1;
+      Tracker tr(o, BodyFromCamDefault());
+      uint64_t trial_rng = rng;
+      StartLevelTrack(&tr, cov);
+      ASSERT_TRUE(tr.tracking());
+      const Pose before = tr.world_from_cam();
+      // True step: 1 m sideways (camera x) and a climb (camera -y), no turn.
+      const double climb = RandomUniform(trial_rng, 0.05, 0.15);
+      const Vec3 c_true = Vec3(1.0, -climb, 0.0) / tr.scale();
+      const double eps = DegToRad(RandomUniform(trial_rng, 0.5, 1.0));
+      Mat3 K = Mat3::Zero();
+      K(1, 0) = -6.0 * RandomUniform(trial_rng, 0.7, 1.3) / tr.scale();  // the facade's depth in VO units
+      VoIncrement vo;
+      vo.rotation_valid = vo.translation_valid = true;
+      vo.cam2_from_cam1 = Eigen::AngleAxisd(eps, Vec3::UnitX()).toRotationMatrix();
+      vo.cam2_in_cam1 = c_true + K * Vec3(eps, 0, 0);
+      vo.rotation_covariance = DegToRad(0.1) * DegToRad(0.1) * Mat3::Identity();
+      vo.cam2_in_cam1_covariance = 1e-4 * Mat3::Identity();
+      vo.cam2_in_cam1_per_rotation = K;
+      tr.Predict(2.0, vo);
+      const Vec3 truth = before.position + before.world_from_cam * (tr.scale() * c_true);
+      const Mat3 true_world_from_cam = before.world_from_cam;  // no turn
+      const Vec3 true_up = true_world_from_cam.transpose() * Vec3::UnitZ();
+      Mat3 up_cov = Mat3::Identity() - true_up * true_up.transpose();
+      up_cov *= DegToRad(0.2) * DegToRad(0.2);
+      ASSERT_TRUE(tr.UpdateVertical(true_up, up_cov)) << trial;
+      moved[coupled] = tr.world_from_cam().position;
+      errors[coupled] = (tr.world_from_cam().position - truth).norm();
+      EXPECT_LT(RotationAngleDeg(tr.world_from_cam().world_from_cam, true_world_from_cam), 0.3) << trial;
+    }
+    RandomU64(rng);  // the next trial's draws (both runs of this one saw the same)
+    EXPECT_LT(errors[1], 0.25 * errors[0]) << trial << ": " << errors[1] << " vs " << errors[0] << " m";
+    // Only the height moved (the error was a climb).
+    const Vec3 d = moved[1] - moved[0];
+    EXPECT_LT(d.head<2>().norm(), 0.1 * std::abs(d.z())) << trial;
+  }
+  // The clamp: a correlation that would turn the step by 45 deg moves it by 10.
+  TrackerOptions o;
+  o.vo_yaw_sigma_deg = 2.0;
+  Tracker tr(o, BodyFromCamDefault());
+  StartLevelTrack(&tr, cov);
+  const Pose before = tr.world_from_cam();
+  const double eps = DegToRad(1.0);
+  VoIncrement vo;
+  vo.rotation_valid = vo.translation_valid = true;
+  vo.cam2_from_cam1 = Eigen::AngleAxisd(eps, Vec3::UnitX()).toRotationMatrix();
+  vo.cam2_in_cam1 = Vec3(1.0, 0, 0) / tr.scale();
+  vo.rotation_covariance = DegToRad(0.1) * DegToRad(0.1) * Mat3::Identity();
+  vo.cam2_in_cam1_covariance = 1e-4 * Mat3::Identity();
+  vo.cam2_in_cam1_per_rotation = Mat3::Zero();
+  vo.cam2_in_cam1_per_rotation(1, 0) = -1.0 / eps / tr.scale();  // would move the centre by a whole step
+  tr.Predict(2.0, vo);
+  const Vec3 predicted = tr.world_from_cam().position;
+  const Vec3 up = before.world_from_cam.transpose() * Vec3::UnitZ();
+  Mat3 up_cov = (Mat3::Identity() - up * up.transpose()) * DegToRad(0.2) * DegToRad(0.2);
+  ASSERT_TRUE(tr.UpdateVertical(up, up_cov));
+  const double step = (predicted - before.position).norm();
+  EXPECT_NEAR((tr.world_from_cam().position - predicted).norm(), std::tan(DegToRad(10.0)) * step, 0.02 * step);
 }
 
 // Pitch and roll come from the last fix: their error tilts every VO step the

@@ -78,6 +78,14 @@ tracker_gps_height_sigma_m: 1.6     # GPS height check against vertical look-ali
 # while tracking, the fused pose is the next frame's candidate prior
 # (a comment after a true/false would be read as part of the value)
 tracker_prior: true
+# pitch and roll from the frame's vertical vanishing point (runtime/vertical.h)
+tracker_vertical: true
+# ... and the VO step's climb corrected with the tilt (its pitch/climb correlation)
+tracker_vertical_coupling: true
+# a fix whose tilt disagrees with the vanishing point is refused (0: off)
+fix_tilt_sigma_deg: 1.0
+# the VO's rotation constrained by both frames' vanishing points (off: no gain measured)
+vo_vertical: false
 tracker_max_gap_s: 30.0
 tracker_max_position_sigma_m: 7.0
 tracker_init_min_baseline_m: 1.5

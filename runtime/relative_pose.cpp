@@ -72,8 +72,6 @@ struct RelativeData {
   int lo_iterations;
 };
 
-// Levenberg-Marquardt on the signed Sampson residuals of the given points.
-// Returns false if the normal equations are singular at the start.
 // The vertical constraint in the units of the Sampson residuals: the
 // whitened tangent components of R up1 - up2, times sigma_n (the image
 // noise in normalised units), so that both kinds of residual share one
@@ -113,6 +111,9 @@ Eigen::Vector2d VerticalResidualWithJacobian(const VerticalResidual& v, const Re
   return v.whiten * (T * d);
 }
 
+// Levenberg-Marquardt on the signed Sampson residuals of the given points
+// (and the vertical residual, if given). Returns false if the normal
+// equations are singular at the start.
 bool RefineMotion(const Vec3* x1, const Vec3* x2, const int* idx, int k, int iterations, RelativeMotion* m,
                   Mat5* jtj_out, double* cost_out, const VerticalResidual* vertical = nullptr,
                   const Vec3* up2 = nullptr) {

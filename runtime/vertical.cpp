@@ -42,7 +42,7 @@ void VerticalEdgeSampler::Sample(const cv::Mat& gray, const cv::Mat& mask, EdgeS
     for (int x0 = 1; x0 < w - 1; x0 += cell) {
       // The cell's edge pixels summed into a structure tensor: its main
       // axis is the edge normal, averaged over the pixels of the edge (one
-      // pixel's Sobel direction is off by degrees), at their centroid.
+      // pixel's gradient direction is off by degrees), at their centroid.
       double sxx = 0, sxy = 0, syy = 0, sx = 0, sy = 0;
       int n = 0;
       const int y1 = std::min(y0 + cell, h - 1), x1 = std::min(x0 + cell, w - 1);

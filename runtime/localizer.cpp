@@ -95,8 +95,7 @@ FrontEnd::FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, cons
   fo.fast_threshold = profile.fast_threshold;
   extractor_ = std::make_unique<FeatureExtractor>(fo);
   const PinholeCamera& c = camera_.camera;
-  if (profile.tracking && (profile.tracker_vertical || profile.vo_vertical || profile.fix_tilt_sigma_deg > 0))
-    vertical_ = std::make_unique<VerticalEdgeSampler>(c.width, c.height);
+  if (profile.UsesVanishingPoint()) vertical_ = std::make_unique<VerticalEdgeSampler>(c.width, c.height);
   undistorted_image_.create(c.height, c.width, CV_8UC1);
   if (c.HasDistortion()) {
     cv::Mat map_x, map_y;

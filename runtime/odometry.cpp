@@ -304,7 +304,9 @@ void TrackingStage::RunOdometry(const PreparedFrame& frame, StageTimes* times) {
   // frame's (the up in camera axes changes only with the tilt, not the
   // yaw), else the track's, else a level body's.
   last_vertical_ = VerticalEstimate{};
-  if ((use_vertical_ || vo_vertical_ || fix_tilt_sigma_rad_ > 0) && !frame.bad && frame.vertical_edges.count > 0) {
+  // The front end sampled edges only if the profile uses the vanishing point
+  // (RuntimeProfile::UsesVanishingPoint).
+  if (!frame.bad && frame.vertical_edges.count > 0) {
     Vec3 predicted = nominal_up_in_cam_;
     double gate = DegToRad(15.0);
     if (previous_vertical_.valid) {

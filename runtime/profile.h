@@ -133,6 +133,11 @@ struct RuntimeProfile {
   static RuntimeProfile Load(const std::string& path);
   // The profile as YAML text (the default.yaml format), for logs and tests.
   std::string ToYaml() const;
+  // Whether the front end samples edges for the vanishing point
+  // (runtime/vertical.h): with tracking, for any of its three uses.
+  bool UsesVanishingPoint() const {
+    return tracking && (tracker_vertical || vo_vertical || fix_tilt_sigma_deg > 0);
+  }
 };
 
 }  // namespace mavloc

@@ -86,6 +86,22 @@ RansacReport<CamFromWorld> RunRansac(const PoseData& d, const RansacOptions& ro,
 
 }  // namespace
 
+double TruncatedRayleighSigma(double mean_sq, double threshold_sq) {
+  if (!(mean_sq > 0) || !(threshold_sq > 0)) return 0;
+  // Residuals spread evenly over the disc have mean t^2 / 2 (sigma -> inf):
+  // near it the data say nothing, so the estimate stays finite.
+  mean_sq = std::min(mean_sq, 0.45 * threshold_sq);
+  // E[r^2 | r < t] = 2 s^2 - t^2 e^-a / (1 - e^-a), a = t^2 / (2 s^2):
+  // the fixed point below converges from below (the tail term grows with s).
+  double s2 = 0.5 * mean_sq;
+  for (int it = 0; it < 60; ++it) {
+    const double a = threshold_sq / (2 * s2);
+    const double tail = a > 50 ? 0.0 : threshold_sq * std::exp(-a) / -std::expm1(-a);
+    s2 = 0.5 * (mean_sq + tail);
+  }
+  return std::sqrt(s2);
+}
+
 bool AbsolutePoseOptions::Check(std::string* why) const {
   auto fail = [&](const char* m) {
     if (why) *why = m;
@@ -95,6 +111,8 @@ bool AbsolutePoseOptions::Check(std::string* why) const {
   if (!(focal_px > 0)) return fail("focal_px must be > 0");
   if (lo_refine_iterations < 0 || final_refine_iterations < 0) return fail("refine iterations must be >= 0");
   if (polish_rounds < 0) return fail("polish_rounds must be >= 0");
+  if (!(final_inlier_sigmas >= 0) || !std::isfinite(final_inlier_sigmas)) return fail("final_inlier_sigmas must be >= 0");
+  if (final_refit_rounds < 0) return fail("final_refit_rounds must be >= 0");
   if (!std::isfinite(sigma_px)) return fail("sigma_px must be finite");
   if (!body_from_cam.allFinite()) return fail("body_from_cam must be finite");
   RansacOptions r = ransac;
@@ -173,21 +191,49 @@ AbsolutePoseResult AbsolutePoseEstimator::Estimate(const Vec2* x, const Vec3* X,
   res.num_inliers = rep.num_inliers;
   if (!rep.success) return res;
 
-  // Final refinement with the covariance, over the RANSAC inliers.
-  int count = 0;
-  for (int k = 0; k < n; ++k)
-    if (mask_[k]) inliers_[count++] = k;
-  Pose pose = rep.model.ToPose();
+  // Final refinement with the covariance. Round 0 refits the RANSAC
+  // inliers (or, with final_inlier_sigmas, the points within that many
+  // sigmas of the noise estimated from them); each further round selects
+  // again around the refitted pose. A round that fails keeps the pose before it.
+  PoseEstimator<MinimalSolver::kP3P> scorer{d};
   PoseRefineOptions fo;
   fo.max_iterations = o.final_refine_iterations;
   fo.focal_px = o.focal_px;
   fo.sigma_px = o.sigma_px;
-  const PoseRefineResult fr = RefinePose(x_.data(), X_.data(), inliers_.data(), count, fo, &pose);
-  if (!fr.success) pose = rep.model.ToPose();
+  const bool adaptive = o.final_inlier_sigmas > 0;
+  const int rounds = adaptive ? 1 + o.final_refit_rounds : 1;
+  Pose pose = rep.model.ToPose();
+  PoseRefineResult fr;
+  int count = 0;
+  for (int round = 0; round < rounds; ++round) {
+    const CamFromWorld current = CamFromWorld::FromPose(pose);
+    double select_sq_px = d.threshold_sq_px;
+    if (adaptive) {
+      double sum_sq_in = 0;
+      int in = 0;
+      for (int k = 0; k < n; ++k) {
+        const double e2 = scorer.SquaredError(current, k);
+        if (e2 < d.threshold_sq_px) {
+          sum_sq_in += e2;
+          ++in;
+        }
+      }
+      if (in == 0) break;
+      const double sigma = TruncatedRayleighSigma(sum_sq_in / in, d.threshold_sq_px);
+      select_sq_px = std::max(d.threshold_sq_px, o.final_inlier_sigmas * o.final_inlier_sigmas * sigma * sigma);
+    }
+    count = 0;
+    for (int k = 0; k < n; ++k)
+      if (scorer.SquaredError(current, k) < select_sq_px) inliers_[count++] = k;
+    Pose refitted = pose;
+    const PoseRefineResult r = RefinePose(x_.data(), X_.data(), inliers_.data(), count, fo, &refitted);
+    if (!r.success) break;
+    pose = refitted;
+    fr = r;
+  }
 
-  // Inliers of the final pose.
+  // Inliers of the final pose, at the threshold.
   const CamFromWorld final_model = CamFromWorld::FromPose(pose);
-  PoseEstimator<MinimalSolver::kP3P> scorer{d};
   count = 0;
   double sum_sq = 0;
   for (int k = 0; k < n; ++k) {

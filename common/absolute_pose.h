@@ -42,6 +42,19 @@ struct AbsolutePoseOptions {
   // polishing it as well changed its planar-twin choices and the tracker
   // diverged in flight_04.
   int polish_rounds = 4;
+  // The final refit's points, from the noise: a fixed threshold near the
+  // noise (2 px for 1 px noise keeps 86% of the inliers) cuts off exactly
+  // the residuals that disagree with the RANSAC pose, and the refit stays
+  // where it started. So sigma is estimated from the residuals under the
+  // threshold (TruncatedRayleighSigma) and the refit takes every point
+  // within max(threshold, final_inlier_sigmas * sigma) (3.5: 99.8% of 2D
+  // Gaussian residuals), then selects again around the refitted pose and
+  // refits, final_refit_rounds more times. 0: the RANSAC inliers, refit
+  // once. Session 9: the solver table's 100 points / 80% outliers 1.46 ->
+  // 1.01x USAC's position error; zurich's six flights +2 points at
+  // (0.5 m, 5 deg) (docs/status.md).
+  double final_inlier_sigmas = 3.5;
+  int final_refit_rounds = 3;
   // Pixel noise for the analytic covariance; <= 0: estimated from residuals.
   double sigma_px = 1.0;
   Mat3 body_from_cam = BodyFromCamDefault();  // for the yaw of the covariance
@@ -60,6 +73,11 @@ struct AbsolutePoseResult {
   Mat6 pose_covariance = Mat6::Zero();                        // over (dC m, omega rad)
   Eigen::Matrix4d enu_yaw_covariance = Eigen::Matrix4d::Zero();  // analytic, (E,N,U m, yaw deg)
 };
+
+// sigma of isotropic 2D Gaussian residuals from the mean of |r|^2 over the
+// residuals below the threshold (|r|^2 < threshold_sq): the truncated
+// Rayleigh distribution's moment, solved for sigma. 0 if mean_sq <= 0.
+double TruncatedRayleighSigma(double mean_sq, double threshold_sq);
 
 class AbsolutePoseEstimator {
  public:

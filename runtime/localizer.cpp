@@ -241,6 +241,8 @@ Localizer::Localizer(const TileReader& tile, const CameraInfo& camera, const Run
   pose_options_.ransac.max_iterations = profile_.max_ransac_iterations;
   pose_options_.ransac.min_iterations = std::min(10, profile_.max_ransac_iterations);
   pose_options_.final_refine_iterations = profile_.refine_iterations;
+  pose_options_.final_inlier_sigmas = profile_.pnp_final_inlier_sigmas;
+  pose_options_.final_refit_rounds = profile_.pnp_final_refit_rounds;
   pose_options_.body_from_cam = camera_.body_from_cam;
   pose_options_.sigma_px = profile_.pixel_sigma_px > 0 ? profile_.pixel_sigma_px : -1.0;
   std::string why;

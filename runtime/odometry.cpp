@@ -259,6 +259,8 @@ TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& p) {
   o.gps_height_sigma_m = p.tracker_gps_height_sigma_m;
   o.max_gap_s = p.tracker_max_gap_s;
   o.max_position_sigma_m = p.tracker_max_position_sigma_m;
+  o.height_gate_chi2 = p.tracker_height_gate_chi2;
+  o.max_step_turn_deg = p.tracker_max_step_turn_deg;
   o.init_min_baseline_m = p.tracker_init_min_baseline_m;
   o.mag_noise_deg = p.tracker_mag_noise_deg;
   o.mag_bias_sigma_deg = p.tracker_mag_bias_sigma_deg;

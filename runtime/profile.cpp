@@ -46,6 +46,8 @@ void VisitFields(P& p, F&& f) {
   f("ransac_confidence", p.ransac_confidence);
   f("min_inliers", p.min_inliers);
   f("refine_iterations", p.refine_iterations);
+  f("pnp_final_inlier_sigmas", p.pnp_final_inlier_sigmas);
+  f("pnp_final_refit_rounds", p.pnp_final_refit_rounds);
   f("pixel_sigma_px", p.pixel_sigma_px);
   f("monte_carlo_subsets", p.monte_carlo_subsets);
   f("monte_carlo_subset_size", p.monte_carlo_subset_size);
@@ -80,6 +82,8 @@ void VisitFields(P& p, F&& f) {
   f("fix_tilt_sigma_deg", p.fix_tilt_sigma_deg);
   f("tracker_max_gap_s", p.tracker_max_gap_s);
   f("tracker_max_position_sigma_m", p.tracker_max_position_sigma_m);
+  f("tracker_height_gate_chi2", p.tracker_height_gate_chi2);
+  f("tracker_max_step_turn_deg", p.tracker_max_step_turn_deg);
   f("tracker_init_min_baseline_m", p.tracker_init_min_baseline_m);
   f("tracker_mag_noise_deg", p.tracker_mag_noise_deg);
   f("tracker_mag_bias_sigma_deg", p.tracker_mag_bias_sigma_deg);
@@ -187,6 +191,9 @@ std::string RuntimeProfile::Check() const {
   if (min_inliers < 6) return Reason("min_inliers", "must be >= 6 (a pose and a covariance need them)");
   if (min_inliers > max_matches) return Reason("min_inliers", "must be <= max_matches");
   if (refine_iterations < 0 || refine_iterations > 100) return Reason("refine_iterations", "must be in [0, 100]");
+  if (!(pnp_final_inlier_sigmas >= 0 && pnp_final_inlier_sigmas <= 10))
+    return Reason("pnp_final_inlier_sigmas", "must be in [0, 10] (0: off)");
+  if (pnp_final_refit_rounds < 0 || pnp_final_refit_rounds > 10) return Reason("pnp_final_refit_rounds", "must be in [0, 10]");
   if (!(pixel_sigma_px >= 0) || !std::isfinite(pixel_sigma_px))
     return Reason("pixel_sigma_px", "must be >= 0 (0: estimated from the residuals)");
   if (monte_carlo_subsets < 0) return Reason("monte_carlo_subsets", "must be >= 0 (0: analytic only)");
@@ -231,6 +238,10 @@ std::string RuntimeProfile::Check() const {
     return Reason("tracker_gps_height_sigma_m", "must be >= 0 (0: no GPS height check)");
   if (!(tracker_max_gap_s > 0)) return Reason("tracker_max_gap_s", "must be > 0");
   if (!(tracker_max_position_sigma_m > 0)) return Reason("tracker_max_position_sigma_m", "must be > 0");
+  if (!(tracker_height_gate_chi2 >= 0) || !std::isfinite(tracker_height_gate_chi2))
+    return Reason("tracker_height_gate_chi2", "must be >= 0 (0: off)");
+  if (!(tracker_max_step_turn_deg > 0 && tracker_max_step_turn_deg <= 180))
+    return Reason("tracker_max_step_turn_deg", "must be in (0, 180] (180: off)");
   if (!(tracker_init_min_baseline_m > 0)) return Reason("tracker_init_min_baseline_m", "must be > 0");
   if (!(tracker_mag_noise_deg > 0) || !std::isfinite(tracker_mag_noise_deg))
     return Reason("tracker_mag_noise_deg", "must be > 0");

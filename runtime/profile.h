@@ -64,6 +64,8 @@ struct RuntimeProfile {
   double ransac_confidence = 0.95;         // the seed's 0.95
   int min_inliers = 12;                    // fewer: too_few_inliers
   int refine_iterations = 10;              // LM on the inliers
+  double pnp_final_inlier_sigmas = 3.5;    // the final refit's points from the noise (AbsolutePoseOptions); 0: the RANSAC inliers
+  int pnp_final_refit_rounds = 3;          // ... selected again and refit this many more times
 
   // ---- uncertainty ----------------------------------------------------------------
   double pixel_sigma_px = 1.0;       // image noise of the analytic covariance; 0: estimated from residuals
@@ -121,7 +123,9 @@ struct RuntimeProfile {
   bool vo_vertical = false;              // the VO's rotation constrained by both frames' vanishing points
   double tracker_gps_height_sigma_m = 1.6;  // GPS height check (runtime/tracker.h GpsHeightCheck); 0: off
   double tracker_max_gap_s = 30.0;       // no accepted fix for this long: track lost
-  double tracker_max_position_sigma_m = 7.0;   // larger position 1-sigma: track lost (docs/tracking.md, session 6)
+  double tracker_max_position_sigma_m = 10.0;  // larger position 1-sigma: track lost (docs/tracking.md, sessions 6 and 9)
+  double tracker_height_gate_chi2 = 9.0;       // the height innovation alone (1 dof) also gates a fix; 0: off
+  double tracker_max_step_turn_deg = 120.0;    // a VO step turning back more than this is not used (once); 180: off
   double tracker_init_min_baseline_m = 1.5;    // the two initialising fixes at least this far apart
   double tracker_mag_noise_deg = 3.0;    // magnetometer white noise (its bias is estimated)
   double tracker_mag_bias_sigma_deg = 6.0;  // prior sigma of the magnetometer bias

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include <Eigen/Cholesky>
@@ -61,6 +62,10 @@ std::string TrackerOptions::Check() const {
   if (!(gps_gate_chi2 > 0)) return "tracker gps_gate_chi2 must be > 0";
   if (!(max_gap_s > 0)) return "tracker max_gap_s must be > 0";
   if (!(max_position_sigma_m > 0)) return "tracker max_position_sigma_m must be > 0";
+  if (!(height_gate_chi2 >= 0) || !std::isfinite(height_gate_chi2)) return "tracker height_gate_chi2 must be >= 0";
+  if (!(max_step_turn_deg > 0 && max_step_turn_deg <= 180)) return "tracker max_step_turn_deg must be in (0, 180]";
+  if (!(step_turn_min_speed_m_per_s >= 0) || !std::isfinite(step_turn_min_speed_m_per_s))
+    return "tracker step_turn_min_speed_m_per_s must be >= 0";
   if (!(init_min_baseline_m > 0)) return "tracker init_min_baseline_m must be > 0";
   if (!(init_max_direction_diff_deg > 0 && init_max_direction_diff_deg <= 180))
     return "tracker init_max_direction_diff_deg must be in (0, 180]";
@@ -207,7 +212,23 @@ void Tracker::RestoreState(const PredictState& s) {
   yaw_rate_rad_per_s_ = s.yaw_rate_rad_per_s;
 }
 
-void Tracker::Predict(double t_s, const VoIncrement& vo) {
+bool Tracker::StepTurnsBack(double dt, const VoIncrement& vo) {
+  bool refuse = false;
+  if (state_ == TrackState::kTracking && vo.translation_valid && dt > 0 && !last_step_refused_ &&
+      o_.max_step_turn_deg < 180) {
+    const Vec2 before = velocity_m_per_s_.head<2>();
+    const Vec2 now = (x_(4) / dt * (world_from_cam().world_from_cam * vo.cam2_in_cam1)).head<2>();
+    const double v_min = o_.step_turn_min_speed_m_per_s;
+    refuse = before.norm() > v_min && now.norm() > v_min &&
+             now.dot(before) < std::cos(DegToRad(o_.max_step_turn_deg)) * now.norm() * before.norm();
+  }
+  last_step_refused_ = refuse;
+  if (refuse) ++vo_steps_refused_;
+  return refuse;
+}
+
+void Tracker::Predict(double t_s, const VoIncrement& vo_in) {
+  const VoIncrement& vo = StepTurnsBack(have_time_ ? t_s - t_s_ : 0.0, vo_in) ? VoIncrement{} : vo_in;
   can_undo_vo_ = state_ == TrackState::kTracking && have_time_ && (vo.rotation_valid || vo.translation_valid);
   if (can_undo_vo_) before_vo_ = SaveState();
   double dt = have_time_ ? t_s - t_s_ : 0.0;
@@ -399,8 +420,14 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Vec3
       (*n)(3) = WrapRad(yaw - t.x_(3));
       return Eigen::LDLT<Mat4>(t.P_.topLeftCorner<4, 4>() + R);
     };
+    // The 4-dof distance, or infinity if the height alone is outside its gate.
+    auto distance = [&](const Tracker& t, const Eigen::Vector4d& n, const Eigen::LDLT<Mat4>& l) {
+      if (o_.height_gate_chi2 > 0 && !(n(2) * n(2) <= o_.height_gate_chi2 * (t.P_(2, 2) + R(2, 2))))
+        return std::numeric_limits<double>::infinity();
+      return n.dot(l.solve(n));
+    };
     Eigen::LDLT<Mat4> ldlt = innovation(*this, &nu);
-    double d2 = nu.dot(ldlt.solve(nu));
+    double d2 = distance(*this, nu, ldlt);
     if (!(d2 <= o_.gate_chi2) && o_.undo_vo_on_rejected_fix && can_undo_vo_) {
       // Was it the frame's VO step? Predict this frame again without it, on
       // a copy (fixed-size members: no allocation), and keep the copy if the
@@ -410,7 +437,7 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Vec3
       trial.Predict(t_s_, VoIncrement{});
       Eigen::Vector4d nu_without;
       const Eigen::LDLT<Mat4> ldlt_without = innovation(trial, &nu_without);
-      const double d2_without = nu_without.dot(ldlt_without.solve(nu_without));
+      const double d2_without = distance(trial, nu_without, ldlt_without);
       if (trial.state_ == TrackState::kTracking && d2_without <= o_.gate_chi2) {
         const int undone = vo_steps_undone_ + 1;
         *this = trial;

@@ -126,6 +126,21 @@ struct TrackerOptions {
   // is applied to that prediction. Off: the track keeps a wrong VO step and
   // rejects the right fixes until the streak ends it.
   bool undo_vo_on_rejected_fix = true;
+  // Storey look-alikes (see GpsHeightCheck) that pass the 4-dof gate: a fix
+  // one storey off in height and right otherwise is diluted over four dof
+  // (a single component up to 4.03 sigma passes 16.25), so the height
+  // innovation is also gated alone (1 dof; 9.0: 3 sigma), in the undo path
+  // too. 0: off. Session 9: small frame 58 and zurich flight_03 frame 134
+  // were 3.4 and 2.8 m low at 3.4 sigma of height and entered through the
+  // undo path; 14 and 16 frames followed them.
+  double height_gate_chi2 = 9.0;
+  // A VO step whose horizontal direction turns more than max_step_turn_deg
+  // from the last step's, both faster than step_turn_min_speed_m_per_s, is
+  // taken for a failed five-point (zurich flight_03 frame 144: a planar
+  // twin flew 1.2 m backwards), not a manoeuvre: the frame is predicted
+  // without VO. Never twice in a row: then the drone did turn. 180: off.
+  double max_step_turn_deg = 120.0;
+  double step_turn_min_speed_m_per_s = 1.0;
   // A vanishing-point tilt correction (UpdateVertical) also corrects the
   // frame's VO step of the camera centre along the five-point's own
   // rotation/translation correlation (VoIncrement::cam2_in_cam1_per_rotation):
@@ -219,7 +234,8 @@ class Tracker {
 
   Tracker(const TrackerOptions& options, const Mat3& body_from_cam);
 
-  // Advances to t_s with the VO between the previous frame and this one.
+  // Advances to t_s with the VO between the previous frame and this one
+  // (or without it, if its step turns back: max_step_turn_deg).
   void Predict(double t_s, const VoIncrement& vo);
   // A global fix at the current time (call after Predict of its frame).
   // enu_yaw_covariance in m^2, m*deg, deg^2 (DATASET.md poses.csv).
@@ -265,12 +281,17 @@ class Tracker {
   int vo_steps_undone() const { return vo_steps_undone_; }
   // Fixes rejected by the GPS height check.
   int height_rejections() const { return height_rejections_; }
+  // VO steps refused for turning back (max_step_turn_deg).
+  int vo_steps_refused() const { return vo_steps_refused_; }
   int vertical_updates() const { return vertical_updates_; }
   int vertical_rejections() const { return vertical_rejections_; }
 
  private:
   void StartTrack(const Pose& world_from_cam, const Mat4& cov_rad, double scale, double scale_var);
   void CheckLoss();
+  // True if the VO step's horizontal direction turns back against the last
+  // step's (max_step_turn_deg); records it for the never-twice rule.
+  bool StepTurnsBack(double dt, const VoIncrement& vo);
   // Raises the posterior's position and yaw variances to the model floor.
   void ApplyModelFloor();
   bool InsideGpsGate(const Vec3& position, const Mat4& cov_rad, const Vec3* gps_enu) const;
@@ -294,6 +315,8 @@ class Tracker {
   bool can_undo_vo_ = false;       // the last Predict used VO and no fix came since
   PredictState before_vo_;         // the state before that Predict
   int vo_steps_undone_ = 0;
+  bool last_step_refused_ = false;  // the last Predict's VO step turned back and was not used
+  int vo_steps_refused_ = 0;
   GpsHeightCheck height_check_;
   int height_rejections_ = 0;
   int vertical_updates_ = 0, vertical_rejections_ = 0;

@@ -298,6 +298,7 @@ TEST(AbsolutePose, RepeatedFinalPolishIsMoreAccurate) {
     SCOPED_TRACE(SeedTrace(seed));
     const Scene s = MakeScene(rng, 100, 0.2, 1.0, false);
     AbsolutePoseOptions o = DefaultOptions();
+    o.final_inlier_sigmas = 0;  // the polish alone, before the final refit's own reselection
     o.polish_rounds = 1;
     uint64_t r1 = seed, r2 = seed;
     const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), r1, mask.data());
@@ -316,6 +317,72 @@ TEST(AbsolutePose, RepeatedFinalPolishIsMoreAccurate) {
   RansacOptions r;
   r.final_polish_rounds = -1;
   EXPECT_FALSE(r.Check(nullptr));
+}
+
+TEST(AbsolutePose, TruncatedRayleighSigmaRecoversTheNoise) {
+  // Residuals of 2D Gaussian noise cut at a threshold, as a RANSAC inlier
+  // set is: the truncation's moment gives sigma back from the mean |r|^2.
+  uint64_t rng = BaseSeed() * 13 + 1;
+  SCOPED_TRACE(SeedTrace(BaseSeed() * 13 + 1));
+  for (double sigma : {0.3, 0.6, 1.0, 1.3}) {
+    const double t2 = 4.0;  // a 2 px threshold
+    double sum = 0;
+    int kept = 0;
+    for (int i = 0; i < 20000; ++i) {
+      const double ex = sigma * RandomGaussian(rng), ey = sigma * RandomGaussian(rng);
+      const double r2 = ex * ex + ey * ey;
+      if (r2 < t2) {
+        sum += r2;
+        ++kept;
+      }
+    }
+    const double naive = std::sqrt(sum / kept / 2);  // ignores the cut: biased low
+    const double estimate = TruncatedRayleighSigma(sum / kept, t2);
+    EXPECT_NEAR(estimate, sigma, 0.03 * sigma) << "sigma " << sigma;
+    if (sigma >= 1.0) EXPECT_LT(naive, 0.9 * sigma);  // the cut matters here
+  }
+  EXPECT_EQ(TruncatedRayleighSigma(0.0, 4.0), 0.0);
+  // Residuals spread over the whole disc carry no scale: finite, not infinite.
+  EXPECT_TRUE(std::isfinite(TruncatedRayleighSigma(2.0, 4.0)));
+}
+
+// The final refit over the points within 3.5 sigma of the estimated noise
+// (AbsolutePoseOptions::final_inlier_sigmas) against the RANSAC inliers at
+// the 2 px threshold, with 1 px noise (where the threshold cuts 14% of the
+// inliers): random scenes of 100 points with 20% and 80% outliers.
+TEST(AbsolutePose, NoiseAdaptiveFinalRefitIsMoreAccurate) {
+  AbsolutePoseEstimator est(100);
+  std::vector<uint8_t> mask(100);
+  for (double outliers : {0.2, 0.8}) {
+    double sum_fixed = 0, sum_adaptive = 0;
+    const int trials = outliers > 0.5 ? 60 : 120;
+    for (int t = 0; t < trials; ++t) {
+      uint64_t seed = BaseSeed() * 11 + t + static_cast<uint64_t>(1000 * outliers), rng = seed;
+      SCOPED_TRACE(SeedTrace(seed));
+      const Scene s = MakeScene(rng, 100, outliers, 1.0, false);
+      AbsolutePoseOptions o = DefaultOptions();
+      o.final_inlier_sigmas = 0;
+      uint64_t r1 = seed, r2 = seed;
+      const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), r1, mask.data());
+      o.final_inlier_sigmas = 3.5;
+      o.final_refit_rounds = 3;
+      const AbsolutePoseResult b = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), r2, mask.data());
+      ASSERT_TRUE(a.success);
+      ASSERT_TRUE(b.success);
+      EXPECT_LT((b.world_from_cam.position - s.truth.position).norm(), 1.0);
+      sum_fixed += (a.world_from_cam.position - s.truth.position).norm();
+      sum_adaptive += (b.world_from_cam.position - s.truth.position).norm();
+    }
+    std::printf("%.0f%% outliers: mean position error fixed set %.4f m, noise-adaptive %.4f m\n", 100 * outliers,
+                sum_fixed / trials, sum_adaptive / trials);
+    EXPECT_LT(sum_adaptive, 0.9 * sum_fixed) << 100 * outliers << "% outliers";
+  }
+  AbsolutePoseOptions bad = DefaultOptions();
+  bad.final_inlier_sigmas = -1;
+  EXPECT_FALSE(bad.Check(nullptr));
+  bad = DefaultOptions();
+  bad.final_refit_rounds = -1;
+  EXPECT_FALSE(bad.Check(nullptr));
 }
 
 TEST(AbsolutePose, ProgressiveSamplingUsesMatchScores) {

@@ -1306,6 +1306,108 @@ TEST(Tracker, AFixThatContradictsOneVoStepUndoesTheStep) {
   }
 }
 
+// A fix one storey off in height and right otherwise: 3.4 sigma of height
+// passes the 4-dof gate (16.25) but not the height's own (1 dof, 9.0); 2.5
+// sigma passes both. The same through the undo path: after a bad VO step,
+// the storey-off fix must not undo it (height_gate_chi2 = 0: it does).
+TEST(Tracker, AStoreyOffFixIsGatedOnItsHeightAlone) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  Mat4 tight = Mat4::Zero();  // a confident fix (0.15 m, 0.5 deg), as the localizer's are
+  tight.topLeftCorner<3, 3>() = 0.15 * 0.15 * Mat3::Identity();
+  tight(3, 3) = 0.25;
+  const size_t k = 81;
+  for (const double gate : {9.0, 0.0}) {
+    uint64_t rng = seed;
+    TrackerOptions o;
+    o.height_gate_chi2 = gate;
+    const Flight f = MakeFlight(rng, 200);
+    Tracker tr(o, BodyFromCamDefault());
+    RunUntil(rng, f, k, o, &tr);
+    ASSERT_TRUE(tr.tracking());
+    Tracker without_vo = tr;
+    Tracker with_bad_vo = tr;
+    tr.Predict(f.t[k], NoisyVo(rng, f.truth[k - 1], f.truth[k], o));
+    // The prediction without the VO step (the undo path's, wider).
+    without_vo.Predict(f.t[k], VoIncrement{});
+    const Mat4 S = tr.EnuYawCovariance() + tight;
+    const Mat4 S0 = without_vo.EnuYawCovariance() + tight;
+    {
+      // 3.4 sigma of the wider prediction: outside the height gate on both paths.
+      Tracker t = tr;
+      const Eigen::Vector4d nu(0, 0, -3.4 * std::sqrt(S0(2, 2)), 0);
+      ASSERT_LT(nu.dot(S0.ldlt().solve(nu)), o.gate_chi2);  // inside the 4-dof gate
+      Pose fix = t.world_from_cam();
+      fix.position.z() += nu(2);
+      EXPECT_EQ(t.UpdateFix(fix, tight), gate > 0 ? FixDecision::kRejected : FixDecision::kAccepted) << gate;
+    }
+    {
+      Tracker t = tr;
+      const Eigen::Vector4d nu(0, 0, -2.5 * std::sqrt(S(2, 2)), 0);
+      Pose fix = t.world_from_cam();
+      fix.position.z() += nu(2);
+      EXPECT_EQ(t.UpdateFix(fix, tight), FixDecision::kAccepted) << gate;
+      EXPECT_EQ(t.vo_steps_undone(), 0);
+    }
+    // The undo path: a VO step 3 m sideways, then a fix 3.4 sigma (of the
+    // prediction without VO) under that prediction.
+    const Eigen::Vector4d nu0(0, 0, -3.4 * std::sqrt(S0(2, 2)), 0);
+    VoIncrement bad = NoisyVo(rng, f.truth[k - 1], f.truth[k], o);
+    bad.cam2_in_cam1 += Vec3(3.0 / kTrueScale, 0, 0);
+    with_bad_vo.Predict(f.t[k], bad);
+    Pose fix = without_vo.world_from_cam();
+    fix.position.z() += nu0(2);
+    const FixDecision d = with_bad_vo.UpdateFix(fix, tight);
+    EXPECT_EQ(d, gate > 0 ? FixDecision::kRejected : FixDecision::kAccepted) << "undo path, gate " << gate;
+    EXPECT_EQ(with_bad_vo.vo_steps_undone(), gate > 0 ? 0 : 1);
+  }
+}
+
+// A VO step that flies backwards (a planar twin of the five-point) is not
+// used: the frame is predicted at constant velocity; the next step that
+// turns back is used (the drone did turn). Normal flight refuses none.
+TEST(Tracker, AVoStepThatTurnsBackIsNotUsedOnce) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  const size_t k = 81;
+  for (const double max_turn : {120.0, 180.0}) {
+    uint64_t rng = seed;
+    TrackerOptions o;
+    o.max_step_turn_deg = max_turn;
+    const Flight f = MakeFlight(rng, 200);  // 1.2 m/s, turning at most 6 deg/s
+    Tracker tr(o, BodyFromCamDefault());
+    RunUntil(rng, f, k, o, &tr);
+    ASSERT_TRUE(tr.tracking());
+    EXPECT_EQ(tr.vo_steps_refused(), 0);
+    VoIncrement back = NoisyVo(rng, f.truth[k - 1], f.truth[k], o);
+    back.cam2_in_cam1 = -back.cam2_in_cam1;
+    const Vec3 before = tr.position();
+    tr.Predict(f.t[k], back);
+    // The predicted step against the true one (0.6 m forward).
+    const double error = (tr.position() - before - (f.truth[k].position - f.truth[k - 1].position)).norm();
+    if (max_turn < 180) {
+      EXPECT_EQ(tr.vo_steps_refused(), 1);
+      EXPECT_LT(error, 0.3);  // constant velocity
+      // Turning back again in the next frame: taken.
+      VoIncrement again = NoisyVo(rng, f.truth[k], f.truth[k + 1], o);
+      again.cam2_in_cam1 = -again.cam2_in_cam1;
+      const Vec3 p = tr.position();
+      tr.Predict(f.t[k + 1], again);
+      EXPECT_EQ(tr.vo_steps_refused(), 1);
+      EXPECT_LT((tr.position() - p).dot(f.truth[k + 1].position - f.truth[k].position), 0);  // it went back
+    } else {
+      EXPECT_EQ(tr.vo_steps_refused(), 0);
+      EXPECT_GT(error, 0.9);  // 0.6 m back instead of forward: 1.2 m off
+    }
+  }
+  TrackerOptions bad;
+  bad.max_step_turn_deg = 0;
+  EXPECT_FALSE(bad.Check().empty());
+  bad = TrackerOptions{};
+  bad.height_gate_chi2 = -1;
+  EXPECT_FALSE(bad.Check().empty());
+}
+
 TEST(Tracker, InitialisesTheScaleFromTwoFixes) {
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);

@@ -42,6 +42,8 @@ reprojection_threshold_px: 2.0
 ransac_confidence: 0.95
 min_inliers: 12
 refine_iterations: 10
+pnp_final_inlier_sigmas: 3.5  # final refit over the points within 3.5 sigma of the estimated noise; 0: RANSAC inliers
+pnp_final_refit_rounds: 3
 
 # ---- uncertainty ----
 pixel_sigma_px: 1.0         # 0: estimated from the inlier residuals
@@ -87,7 +89,9 @@ fix_tilt_sigma_deg: 1.0
 # the VO's rotation constrained by both frames' vanishing points (off: no gain measured)
 vo_vertical: false
 tracker_max_gap_s: 30.0
-tracker_max_position_sigma_m: 7.0
+tracker_max_position_sigma_m: 10.0
+tracker_height_gate_chi2: 9.0       # the height innovation alone, 1 dof, 3 sigma (storey look-alikes); 0: off
+tracker_max_step_turn_deg: 120.0    # a VO step turning back more than this is predicted without VO (never twice in a row); 180: off
 tracker_init_min_baseline_m: 1.5
 tracker_mag_noise_deg: 3.0
 tracker_mag_bias_sigma_deg: 6.0

@@ -204,7 +204,7 @@ AbsolutePoseResult AbsolutePoseEstimator::Estimate(const Vec2* x, const Vec3* X,
   const int rounds = adaptive ? 1 + o.final_refit_rounds : 1;
   Pose pose = rep.model.ToPose();
   PoseRefineResult fr;
-  int count = 0;
+  int count = 0, previous_count = -1;
   for (int round = 0; round < rounds; ++round) {
     const CamFromWorld current = CamFromWorld::FromPose(pose);
     double select_sq_px = d.threshold_sq_px;
@@ -225,6 +225,13 @@ AbsolutePoseResult AbsolutePoseEstimator::Estimate(const Vec2* x, const Vec3* X,
     count = 0;
     for (int k = 0; k < n; ++k)
       if (scorer.SquaredError(current, k) < select_sq_px) inliers_[count++] = k;
+    // The same points as the last refit: it would return the same pose.
+    // (index_buffer_ is free once RANSAC has returned.)
+    if (round > 0 && count == previous_count &&
+        std::equal(inliers_.begin(), inliers_.begin() + count, index_buffer_.begin()))
+      break;
+    std::copy(inliers_.begin(), inliers_.begin() + count, index_buffer_.begin());
+    previous_count = count;
     Pose refitted = pose;
     const PoseRefineResult r = RefinePose(x_.data(), X_.data(), inliers_.data(), count, fo, &refitted);
     if (!r.success) break;

@@ -148,7 +148,9 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, " %s %lld", ToString(static_cast<PoseStatus>(s)), stats.by_status[s]);
     if (tracking)
       std::fprintf(stderr, " (source global %lld, tracked %lld)", stats.by_source[1], stats.by_source[2]);
-    std::fprintf(stderr, "\nmavloc-localize: wrote %s (%zu rows)\n", out.c_str(), sink.rows());
+    std::fprintf(stderr, "\n");
+    if (tracking) std::fprintf(stderr, "mavloc-localize: tracker: %s\n", tracking->Summary().c_str());
+    std::fprintf(stderr, "mavloc-localize: wrote %s (%zu rows)\n", out.c_str(), sink.rows());
     std::printf("%s", counters.Table().c_str());
     return 0;
   } catch (const InputError& e) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 #include "runtime/localizer.h"
@@ -338,6 +339,21 @@ void TrackingStage::RunOdometry(const PreparedFrame& frame, StageTimes* times) {
   clock.Lap(times, Stage::kOdometry);
 }
 
+std::string TrackingStage::Summary() const {
+  const int accepted = fix_decisions(FixDecision::kAccepted), rejected = fix_decisions(FixDecision::kRejected);
+  const int started = fix_decisions(FixDecision::kInitialised), pending = fix_decisions(FixDecision::kPending);
+  const Tracker& t = tracker_;
+  char line[512];
+  std::snprintf(line, sizeof line,
+                "fixes %d: %d accepted, %d started a track, %d kept to start one, %d rejected (%d on their height "
+                "alone, %d by the GPS height check); %d refused for their tilt; VO steps: %d undone for a fix, %d "
+                "not used for turning back; vanishing point: %d applied, %d gated out",
+                accepted + rejected + started + pending, accepted, started, pending, rejected,
+                t.height_gate_rejections(), t.height_rejections(), tilt_rejections_, t.vo_steps_undone(),
+                t.vo_steps_refused(), t.vertical_updates(), t.vertical_rejections());
+  return line;
+}
+
 void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTimes* times) {
   StageClock clock;
   if (!vo_ran_) {
@@ -369,6 +385,7 @@ void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTi
     const bool have_gps = GpsFixInWorld(geodesy_, frame, &gps);
     if (!frame.gps_height_m) gps(2) = std::numeric_limits<double>::quiet_NaN();  // no height check then
     last_decision_ = tracker_.UpdateFix(record->world_from_cam, record->covariance, have_gps ? &gps : nullptr);
+    ++fix_decisions_[static_cast<int>(last_decision_)];
   }
   if (frame.mag_yaw_deg) tracker_.UpdateMagnetometer(*frame.mag_yaw_deg);
   if (tracker_.tracking()) {

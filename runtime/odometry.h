@@ -165,6 +165,11 @@ class TrackingStage {
   bool last_vertical_applied() const { return last_vertical_applied_; }
   // Fixes refused because their tilt disagrees with the frame's vanishing point.
   int tilt_rejections() const { return tilt_rejections_; }
+  // Fixes offered to the tracker, by its decision.
+  int fix_decisions(FixDecision decision) const { return fix_decisions_[static_cast<int>(decision)]; }
+  // One line for the end of a run: what the tracker did with the fixes, the
+  // VO steps and the vanishing points (e.g. "fixes 120: 80 accepted ...").
+  std::string Summary() const;
 
  private:
   uint64_t seed_;
@@ -178,6 +183,7 @@ class TrackingStage {
   VerticalEstimate last_vertical_, previous_vertical_;
   bool last_vertical_applied_ = false;
   int tilt_rejections_ = 0;
+  int fix_decisions_[4] = {};  // by FixDecision
   const Geodesy& geodesy_;
   FrameOdometry odometry_;
   Tracker tracker_;

@@ -449,6 +449,7 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Vec3
     can_undo_vo_ = false;
     last_fix_chi2_ = d2;
     if (!(d2 <= o_.gate_chi2)) {
+      if (std::isinf(d2)) ++height_gate_rejections_;
       RejectedFix& r = streak_[rejected_streak_ % kMaxStreak];
       r.innovation = nu.head<3>();
       r.fix_covariance = R.topLeftCorner<3, 3>();

@@ -283,6 +283,9 @@ class Tracker {
   int height_rejections() const { return height_rejections_; }
   // VO steps refused for turning back (max_step_turn_deg).
   int vo_steps_refused() const { return vo_steps_refused_; }
+  // Fixes rejected while tracking because their height alone was outside
+  // height_gate_chi2 (the 4-dof distance may have passed).
+  int height_gate_rejections() const { return height_gate_rejections_; }
   int vertical_updates() const { return vertical_updates_; }
   int vertical_rejections() const { return vertical_rejections_; }
 
@@ -317,6 +320,7 @@ class Tracker {
   int vo_steps_undone_ = 0;
   bool last_step_refused_ = false;  // the last Predict's VO step turned back and was not used
   int vo_steps_refused_ = 0;
+  int height_gate_rejections_ = 0;
   GpsHeightCheck height_check_;
   int height_rejections_ = 0;
   int vertical_updates_ = 0, vertical_rejections_ = 0;

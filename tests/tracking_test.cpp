@@ -1676,6 +1676,15 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   EXPECT_EQ(global, 2);         // frames 9 and 21; 15 was wrong
   EXPECT_EQ(rejected, 1);
   EXPECT_EQ(tracked, 24 - 9 - 2);
+  // The run's summary counts the same decisions: frame 3 kept, 9 started
+  // the track, 15 rejected, 21 accepted.
+  EXPECT_EQ(stage.fix_decisions(FixDecision::kPending), 1);
+  EXPECT_EQ(stage.fix_decisions(FixDecision::kInitialised), 1);
+  EXPECT_EQ(stage.fix_decisions(FixDecision::kRejected), 1);
+  EXPECT_EQ(stage.fix_decisions(FixDecision::kAccepted), 1);
+  EXPECT_NE(stage.Summary().find("fixes 4: 1 accepted, 1 started a track, 1 kept to start one, 1 rejected"),
+            std::string::npos)
+      << stage.Summary();
   // Fixes of 0.6/0.8 m sigma (3D 1.17 m RMS) every 3 s, a corrupt frame
   // that breaks the VO chain (constant speed carries it over).
   EXPECT_LT(worst_m, 3.5);

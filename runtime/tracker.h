@@ -275,7 +275,8 @@ class Tracker {
   Mat4 EnuYawCovariance() const;
   const Mat6& covariance() const { return P_; }
   int rejected_streak() const { return rejected_streak_; }
-  // Mahalanobis distance^2 of the last fix offered to UpdateFix.
+  // Mahalanobis distance^2 of the last fix offered to UpdateFix (infinity
+  // if its height alone was outside height_gate_chi2).
   double last_fix_chi2() const { return last_fix_chi2_; }
   // VO steps dropped because a fix contradicted them (undo_vo_on_rejected_fix).
   int vo_steps_undone() const { return vo_steps_undone_; }

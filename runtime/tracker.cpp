@@ -228,7 +228,8 @@ bool Tracker::StepTurnsBack(double dt, const VoIncrement& vo) {
 }
 
 void Tracker::Predict(double t_s, const VoIncrement& vo_in) {
-  const VoIncrement& vo = StepTurnsBack(have_time_ ? t_s - t_s_ : 0.0, vo_in) ? VoIncrement{} : vo_in;
+  static const VoIncrement kNoVo;  // both branches lvalues: no copy of the increment
+  const VoIncrement& vo = StepTurnsBack(have_time_ ? t_s - t_s_ : 0.0, vo_in) ? kNoVo : vo_in;
   can_undo_vo_ = state_ == TrackState::kTracking && have_time_ && (vo.rotation_valid || vo.translation_valid);
   if (can_undo_vo_) before_vo_ = SaveState();
   double dt = have_time_ ? t_s - t_s_ : 0.0;

@@ -17,6 +17,8 @@ struct PoseData {
   double focal_px;
   double threshold_sq_px;
   int lo_iterations;
+  int lo_max_points;  // local optimisation on at most this many inliers; 0: all
+  int* lo_subset;     // scratch for the subset, NumData() entries
 };
 
 // The RANSAC estimator (ransac.h concept) for a camera pose; errors in px^2.
@@ -57,9 +59,19 @@ struct PoseEstimator {
     return c;
   }
 
-  // Local optimisation: EPnP on all inliers (kept if it fits them better),
-  // then a few Levenberg-Marquardt steps.
+  // Local optimisation: EPnP on the inliers (kept if it fits them better),
+  // then a few Levenberg-Marquardt steps. Above lo_max_points inliers an
+  // evenly strided subset of them stands in: the refit only has to bring
+  // the model into the inliers' basin (consider() then scores it on all
+  // data, and the final refit uses every inlier), and at 2000 points the
+  // full-set EPnP + LM of every step was most of the solver's time.
   bool Refine(const int* inliers, int k, Model* m) const {
+    if (d.lo_max_points > 0 && k > d.lo_max_points) {
+      const int64_t all = k;
+      for (int j = 0; j < d.lo_max_points; ++j) d.lo_subset[j] = inliers[all * j / d.lo_max_points];
+      inliers = d.lo_subset;
+      k = d.lo_max_points;
+    }
     if (k >= 6) {
       CamFromWorld e;
       if (SolveEPnP(d.x, d.X, inliers, k, &e) && TruncatedCost(e, inliers, k) < TruncatedCost(*m, inliers, k))
@@ -111,6 +123,7 @@ bool AbsolutePoseOptions::Check(std::string* why) const {
   if (!(focal_px > 0)) return fail("focal_px must be > 0");
   if (lo_refine_iterations < 0 || final_refine_iterations < 0) return fail("refine iterations must be >= 0");
   if (polish_rounds < 0) return fail("polish_rounds must be >= 0");
+  if (lo_max_points != 0 && lo_max_points < 6) return fail("lo_max_points must be 0 (all) or >= 6");
   if (!(final_inlier_sigmas >= 0) || !std::isfinite(final_inlier_sigmas)) return fail("final_inlier_sigmas must be >= 0");
   if (final_refit_rounds < 0) return fail("final_refit_rounds must be >= 0");
   if (!std::isfinite(sigma_px)) return fail("sigma_px must be finite");
@@ -128,7 +141,8 @@ AbsolutePoseEstimator::AbsolutePoseEstimator(int max_correspondences)
       order_(capacity_),
       index_buffer_(capacity_),
       inliers_(capacity_),
-      mask_(capacity_) {}
+      mask_(capacity_),
+      lo_subset_(capacity_) {}
 
 AbsolutePoseResult AbsolutePoseEstimator::Estimate(const Vec2* x, const Vec3* X, int n,
                                                    const float* scores, const AbsolutePoseOptions& o,
@@ -176,8 +190,15 @@ AbsolutePoseResult AbsolutePoseEstimator::Estimate(const Vec2* x, const Vec3* X,
     bearings_[k] = Vec3(x[i].x(), x[i].y(), 1.0).normalized();
   }
 
-  PoseData d{x_.data(), X_.data(), bearings_.data(), n, o.focal_px,
-             o.max_reprojection_error_px * o.max_reprojection_error_px, o.lo_refine_iterations};
+  PoseData d{x_.data(),
+             X_.data(),
+             bearings_.data(),
+             n,
+             o.focal_px,
+             o.max_reprojection_error_px * o.max_reprojection_error_px,
+             o.lo_refine_iterations,
+             o.lo_max_points,
+             lo_subset_.data()};
   RansacOptions ro = o.ransac;
   ro.max_error = o.max_reprojection_error_px;
   ro.final_polish_rounds = o.polish_rounds;

@@ -34,6 +34,15 @@ struct AbsolutePoseOptions {
   MinimalSolver minimal_solver = MinimalSolver::kP3P;
   RansacOptions ransac;                    // ransac.max_error is overwritten by the px threshold
   int lo_refine_iterations = 5;            // LM iterations inside the local optimisation
+  // Local optimisation (and RANSAC's polish) on at most this many inliers,
+  // an evenly strided subset; the final refit always uses all. 0: all.
+  // Session 10: the solver table's 2000 points / 0% outliers 5.2 -> 1.9 ms
+  // (30 trials; 128: 1.7, 512: 2.4) at the same median error, since the
+  // final refit over every inlier decides the accuracy. The runtime's fixes
+  // have up to ~540 inliers: 256 leaves its recall as it was, 128 moved
+  // zurich flight_00's poses by millimetres and a tracked drift (frames
+  // 108-120) across 0.5 m (93.1 -> 89.2%).
+  int lo_max_points = 256;
   int final_refine_iterations = 10;        // LM iterations on the final inliers
   // RANSAC's final polish (RansacOptions::final_polish_rounds) for the
   // pose: refit on the refitted model's inliers while it helps. Session 7:
@@ -110,6 +119,7 @@ class AbsolutePoseEstimator {
   std::vector<int> index_buffer_;
   std::vector<int> inliers_;        // working indices of the last inliers
   std::vector<uint8_t> mask_;
+  std::vector<int> lo_subset_;      // scratch of the local optimisation's subset
   int num_inliers_ = 0;
   Vec3 origin_ = Vec3::Zero();
   Pose last_pose_local_;

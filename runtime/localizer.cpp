@@ -243,6 +243,7 @@ Localizer::Localizer(const TileReader& tile, const CameraInfo& camera, const Run
   pose_options_.final_refine_iterations = profile_.refine_iterations;
   pose_options_.final_inlier_sigmas = profile_.pnp_final_inlier_sigmas;
   pose_options_.final_refit_rounds = profile_.pnp_final_refit_rounds;
+  pose_options_.lo_max_points = profile_.pnp_lo_max_points;
   pose_options_.body_from_cam = camera_.body_from_cam;
   pose_options_.sigma_px = profile_.pixel_sigma_px > 0 ? profile_.pixel_sigma_px : -1.0;
   std::string why;

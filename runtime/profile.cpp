@@ -48,6 +48,7 @@ void VisitFields(P& p, F&& f) {
   f("refine_iterations", p.refine_iterations);
   f("pnp_final_inlier_sigmas", p.pnp_final_inlier_sigmas);
   f("pnp_final_refit_rounds", p.pnp_final_refit_rounds);
+  f("pnp_lo_max_points", p.pnp_lo_max_points);
   f("pixel_sigma_px", p.pixel_sigma_px);
   f("monte_carlo_subsets", p.monte_carlo_subsets);
   f("monte_carlo_subset_size", p.monte_carlo_subset_size);
@@ -194,6 +195,8 @@ std::string RuntimeProfile::Check() const {
   if (!(pnp_final_inlier_sigmas >= 0 && pnp_final_inlier_sigmas <= 10))
     return Reason("pnp_final_inlier_sigmas", "must be in [0, 10] (0: off)");
   if (pnp_final_refit_rounds < 0 || pnp_final_refit_rounds > 10) return Reason("pnp_final_refit_rounds", "must be in [0, 10]");
+  if (pnp_lo_max_points != 0 && (pnp_lo_max_points < 6 || pnp_lo_max_points > max_matches))
+    return Reason("pnp_lo_max_points", "must be 0 (all inliers) or in [6, max_matches]");
   if (!(pixel_sigma_px >= 0) || !std::isfinite(pixel_sigma_px))
     return Reason("pixel_sigma_px", "must be >= 0 (0: estimated from the residuals)");
   if (monte_carlo_subsets < 0) return Reason("monte_carlo_subsets", "must be >= 0 (0: analytic only)");

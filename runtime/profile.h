@@ -66,6 +66,7 @@ struct RuntimeProfile {
   int refine_iterations = 10;              // LM on the inliers
   double pnp_final_inlier_sigmas = 3.5;    // the final refit's points from the noise (AbsolutePoseOptions); 0: the RANSAC inliers
   int pnp_final_refit_rounds = 3;          // ... selected again and refit this many more times
+  int pnp_lo_max_points = 256;             // RANSAC's local optimisation on at most this many inliers; 0: all
 
   // ---- uncertainty ----------------------------------------------------------------
   double pixel_sigma_px = 1.0;       // image noise of the analytic covariance; 0: estimated from residuals

@@ -385,6 +385,46 @@ TEST(AbsolutePose, NoiseAdaptiveFinalRefitIsMoreAccurate) {
   EXPECT_FALSE(bad.Check(nullptr));
 }
 
+// Local optimisation on a strided subset of the inliers
+// (AbsolutePoseOptions::lo_max_points): the final refit over every inlier
+// decides the accuracy, so a small subset costs none. 1000 points, 0% and
+// 50% outliers, 1 px noise; a cap of 24 (the default is 256) to make any
+// loss show.
+TEST(AbsolutePose, LocalOptimisationOnASubsetIsAsAccurate) {
+  const int n = 1000;
+  AbsolutePoseEstimator est(n);
+  std::vector<uint8_t> mask(n);
+  for (double outliers : {0.0, 0.5}) {
+    double sum_all = 0, sum_subset = 0;
+    const int trials = 30;
+    for (int t = 0; t < trials; ++t) {
+      uint64_t seed = BaseSeed() * 17 + t + static_cast<uint64_t>(1000 * outliers), rng = seed;
+      SCOPED_TRACE(SeedTrace(seed));
+      const Scene s = MakeScene(rng, n, outliers, 1.0, false);
+      AbsolutePoseOptions o = DefaultOptions();
+      o.lo_max_points = 0;
+      uint64_t r1 = seed, r2 = seed;
+      const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), n, nullptr, o, FarDeadline(), r1, mask.data());
+      o.lo_max_points = 24;
+      const AbsolutePoseResult b = est.Estimate(s.x.data(), s.X.data(), n, nullptr, o, FarDeadline(), r2, mask.data());
+      ASSERT_TRUE(a.success);
+      ASSERT_TRUE(b.success);
+      // The same inliers: at most a few at the threshold's edge differ.
+      EXPECT_NEAR(b.num_inliers, a.num_inliers, 0.01 * a.num_inliers);
+      sum_all += (a.world_from_cam.position - s.truth.position).norm();
+      sum_subset += (b.world_from_cam.position - s.truth.position).norm();
+    }
+    std::printf("%.0f%% outliers: mean position error LO on all inliers %.4f m, on 24 %.4f m\n", 100 * outliers,
+                sum_all / trials, sum_subset / trials);
+    EXPECT_LT(sum_subset, 1.1 * sum_all) << 100 * outliers << "% outliers";
+  }
+  AbsolutePoseOptions bad = DefaultOptions();
+  bad.lo_max_points = 5;  // EPnP needs 6
+  EXPECT_FALSE(bad.Check(nullptr));
+  bad.lo_max_points = 0;
+  EXPECT_TRUE(bad.Check(nullptr));
+}
+
 TEST(AbsolutePose, ProgressiveSamplingUsesMatchScores) {
   AbsolutePoseEstimator est(300);
   std::vector<uint8_t> mask(300);

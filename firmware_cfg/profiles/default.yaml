@@ -44,6 +44,7 @@ min_inliers: 12
 refine_iterations: 10
 pnp_final_inlier_sigmas: 3.5  # final refit over the points within 3.5 sigma of the estimated noise; 0: RANSAC inliers
 pnp_final_refit_rounds: 3
+pnp_lo_max_points: 256       # RANSAC's local optimisation on at most 256 inliers (evenly strided); the final refit uses all; 0: all
 
 # ---- uncertainty ----
 pixel_sigma_px: 1.0         # 0: estimated from the inlier residuals

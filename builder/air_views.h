@@ -39,8 +39,13 @@ struct AirViewOptions {
   // 30 deg steps with a 60 deg lens cover each side by halves.
   std::vector<double> yaws_deg = {0, 60, 90, 120, 180, 240, 270, 300};
   // Heights above the panorama centre (the car camera is about 2.5 m above
-  // the road, so 3.5 and 8.5 m are drones at about 6 and 11 m).
-  std::vector<double> heights_m = {3.5, 8.5};
+  // the road, so 3.5, 8.5 and 12.5 m are drones at about 6, 11 and 15 m).
+  // Session 10: 12.5 added. 10% of the flights' frames are more than 11 m
+  // above the car camera (small's frames 40-75 at 11-12 m, 3 m above the
+  // highest view, got no fix at all); small 79.0 -> 83.5% at (0.5 m,
+  // 5 deg). A second, closer standoff (5 m) for the side views did not
+  // help (76.0%): those frames were too high, not too close.
+  std::vector<double> heights_m = {3.5, 8.5, 12.5};
   double pitch_deg = -6;          // drones look level or slightly down
   double hfov_deg = 60;           // the AR.Drone front camera's (fx 558 at 640 px)
   int width = 640;

@@ -31,7 +31,7 @@ const char* kUsage =
     "  --local-norm SIGMA     local contrast normalisation (Gaussian sigma, px), 0 off, default 8\n"
     "  --plain-features       no CLAHE, no local normalisation, no presmoothing, not upright\n"
     "  --no-air-views         no views re-projected to drone viewpoints (builder/air_views.h)\n"
-    "  --air-heights LIST     air view heights above the panorama, metres, default 3.5,8.5\n"
+    "  --air-heights LIST     air view heights above the panorama, metres, default 3.5,8.5,12.5\n"
     "  --air-yaws LIST        air view yaws, degrees, default 0,60,90,120,180,240,270,300\n"
     "  --air-max-features N   per air view, default 1500\n"
     "  --air-standoff M       air views stand this far from the facade they look at, default 10\n"

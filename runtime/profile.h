@@ -74,7 +74,7 @@ struct RuntimeProfile {
   int monte_carlo_subset_size = 8;   // correspondences per subset (the seed's non-minimal 8)
   int monte_carlo_min_valid = 20;    // fewer valid subsets: the Monte Carlo estimate is not trusted
   double max_position_sigma_m = 10.0;  // larger 1-sigma (largest axis): uncertain
-  double max_yaw_sigma_deg = 20.0;     // larger yaw 1-sigma: uncertain
+  double max_yaw_sigma_deg = 2.5;      // larger yaw 1-sigma: uncertain (firmware_cfg/README.md)
   // Which covariance poses.csv reports: "analytic" (refinement Jacobian),
   // "monte_carlo" (EPnP on inlier subsets, analytic when it is not valid) or
   // "larger" (of the two valid ones, the one with the larger position trace).

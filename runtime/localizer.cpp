@@ -299,6 +299,13 @@ constexpr double kUnknown = std::numeric_limits<double>::quiet_NaN();
 double YawOfDirectionDeg(const Vec3& d) { return RadToDeg(std::atan2(d.x(), d.y())); }
 }  // namespace
 
+bool FixCovarianceWithinLimits(const Eigen::Matrix4d& c, double max_position_sigma_m, double max_yaw_sigma_deg) {
+  if (!c.allFinite()) return false;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(c.topLeftCorner<3, 3>(), Eigen::EigenvaluesOnly);
+  return eig.eigenvalues().maxCoeff() <= max_position_sigma_m * max_position_sigma_m &&
+         c(3, 3) <= max_yaw_sigma_deg * max_yaw_sigma_deg;
+}
+
 int Localizer::CandidatesNear(double e, double n, double radius_m, double heading_deg, double height_u_m,
                               double height_agl_m) {
   const size_t total = tile_.CutoutsWithin(e, n, radius_m, near_.data(), near_.size());
@@ -698,10 +705,7 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
     if (!have_cov) {
       status = PoseStatus::kUncertain;
     } else {
-      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov.topLeftCorner<3, 3>(), Eigen::EigenvaluesOnly);
-      const double max_var = eig.eigenvalues().maxCoeff();
-      if (!(max_var <= profile_.max_position_sigma_m * profile_.max_position_sigma_m) ||
-          !(cov(3, 3) <= profile_.max_yaw_sigma_deg * profile_.max_yaw_sigma_deg))
+      if (!FixCovarianceWithinLimits(cov, profile_.max_position_sigma_m, profile_.max_yaw_sigma_deg))
         status = PoseStatus::kUncertain;
     }
   }

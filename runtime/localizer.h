@@ -80,6 +80,13 @@ FeatureOptions QueryFeatureOptionsForTile(const TileReader& tile);
 // none or it does not convert. The height is GPS's own (often 10 m off).
 bool GpsFixInWorld(const Geodesy& geodesy, const PreparedFrame& frame, Vec3* world);
 
+// Whether a fix's (E, N, U m, yaw deg) covariance is certain enough to be
+// `ok`: its largest position axis (any direction, not only E, N or U) at
+// most max_position_sigma_m, its yaw at most max_yaw_sigma_deg (1 sigma).
+// False for a non-finite covariance.
+bool FixCovarianceWithinLimits(const Eigen::Matrix4d& enu_yaw_covariance, double max_position_sigma_m,
+                               double max_yaw_sigma_deg);
+
 class FrontEnd {
  public:
   // Throws InputError if the profile or camera is unusable.

@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <limits>
 #include <fstream>
 #include <new>
 #include <sstream>
@@ -301,6 +302,42 @@ TEST(RuntimeProfile, LoadRefusesBadFiles) {
   expect_refused("%YAML:1.0\n---\nthreads: 7\n", "threads must be 1 or 2");
   expect_refused("%YAML:1.0\n---\nbudget_ms: [1, 2\n", "YAML");
   EXPECT_THROW(RuntimeProfile::Load(dir.File("absent.yaml")), InputError);
+}
+
+// A fix is `ok` only within the profile's sigma limits: the position's
+// largest axis in any direction (a covariance whose E, N and U variances
+// are each inside the limit can still be long along a diagonal), and the
+// yaw (every fix above 2.5 deg in session 9's runs was a gross error).
+TEST(RuntimeLocalizer, FixCovarianceLimitsTakeTheLargestAxisAndTheYaw) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  const double max_pos = 10.0, max_yaw = 2.5;
+  for (int t = 0; t < 200; ++t) {
+    // Random axes: the largest 0.8-1.2x the limit, the others smaller.
+    const double largest = max_pos * RandomUniform(rng, 0.8, 1.2);
+    const Eigen::Vector3d sigmas(largest, largest * RandomUniform(rng, 0.1, 0.7), largest * RandomUniform(rng, 0.1, 0.7));
+    const Eigen::Matrix3d rot =
+        Eigen::Quaterniond(RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng), RandomGaussian(rng))
+            .normalized()
+            .toRotationMatrix();
+    Eigen::Matrix4d c = Eigen::Matrix4d::Zero();
+    c.topLeftCorner<3, 3>() = rot * sigmas.cwiseProduct(sigmas).asDiagonal() * rot.transpose();
+    const double yaw = max_yaw * RandomUniform(rng, 0.5, 1.5);
+    c(3, 3) = yaw * yaw;
+    EXPECT_EQ(FixCovarianceWithinLimits(c, max_pos, max_yaw), largest <= max_pos && yaw <= max_yaw)
+        << "largest axis " << largest << " m, yaw " << yaw << " deg";
+  }
+  // Along a diagonal: E, N and U each at 7.5 m, the axis at 12.1 m.
+  Eigen::Matrix4d diagonal = Eigen::Matrix4d::Zero();
+  diagonal.topLeftCorner<3, 3>().setConstant(45.0);
+  diagonal.topLeftCorner<3, 3>().diagonal().setConstant(56.25);
+  diagonal(3, 3) = 1.0;
+  EXPECT_FALSE(FixCovarianceWithinLimits(diagonal, max_pos, max_yaw));
+  Eigen::Matrix4d bad = Eigen::Matrix4d::Identity();
+  bad(0, 1) = bad(1, 0) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(FixCovarianceWithinLimits(bad, max_pos, max_yaw));
+  EXPECT_TRUE(FixCovarianceWithinLimits(Eigen::Matrix4d::Identity(), max_pos, max_yaw));
 }
 
 // ---- budget ----------------------------------------------------------------------

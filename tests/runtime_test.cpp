@@ -270,6 +270,7 @@ TEST(RuntimeProfile, CheckRefusesOutOfRangeFields) {
       {"reprojection_threshold_px", [](RuntimeProfile& p) { p.reprojection_threshold_px = 0; }},
       {"ransac_confidence", [](RuntimeProfile& p) { p.ransac_confidence = 1; }},
       {"min_inliers", [](RuntimeProfile& p) { p.min_inliers = 3; }},
+      {"pnp_lo_max_points", [](RuntimeProfile& p) { p.pnp_lo_max_points = 5; }},
       {"monte_carlo_subset_size", [](RuntimeProfile& p) { p.monte_carlo_subset_size = 3; }},
       {"covariance", [](RuntimeProfile& p) { p.covariance = "bayes"; }},
       {"max_distance_to_cutout_m", [](RuntimeProfile& p) { p.max_distance_to_cutout_m = 0; }},

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <functional>
 #include <limits>
 #include <new>
 #include <string>
@@ -283,34 +284,53 @@ TEST(AbsolutePose, RecoversThePoseUnderOutliers) {
   }
 }
 
+// Mean position errors of two option sets on the same random scenes (n
+// points, this share of outliers, 1 px noise), each run from the same RNG
+// state; scene t's seed is seed_base + t. check, if given, sees every
+// scene's pair of results.
+struct PairedErrors {
+  double first = 0, second = 0;  // means over the trials
+};
+PairedErrors MeanPositionErrors(
+    int n, double outliers, int trials, uint64_t seed_base, const AbsolutePoseOptions& first,
+    const AbsolutePoseOptions& second,
+    const std::function<void(const Scene&, const AbsolutePoseResult&, const AbsolutePoseResult&)>& check = {}) {
+  AbsolutePoseEstimator est(n);
+  std::vector<uint8_t> mask(static_cast<size_t>(n));
+  PairedErrors e;
+  for (int t = 0; t < trials; ++t) {
+    const uint64_t seed = seed_base + static_cast<uint64_t>(t);
+    SCOPED_TRACE(SeedTrace(seed));
+    uint64_t rng = seed;
+    const Scene s = MakeScene(rng, n, outliers, 1.0, false);
+    uint64_t r1 = seed, r2 = seed;
+    const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), n, nullptr, first, FarDeadline(), r1, mask.data());
+    const AbsolutePoseResult b = est.Estimate(s.x.data(), s.X.data(), n, nullptr, second, FarDeadline(), r2, mask.data());
+    if (!a.success || !b.success) {
+      ADD_FAILURE() << "no pose";
+      continue;
+    }
+    if (check) check(s, a, b);
+    e.first += (a.world_from_cam.position - s.truth.position).norm() / trials;
+    e.second += (b.world_from_cam.position - s.truth.position).norm() / trials;
+  }
+  return e;
+}
+
 // The final polish repeated on the polished model's inliers (the pose's
 // default, AbsolutePoseOptions::polish_rounds) is more accurate than one
 // polish, over random scenes with 20% outliers and 100 points (where one
 // polish was 1.21x USAC MAGSAC++'s position error); negative counts are
 // refused.
 TEST(AbsolutePose, RepeatedFinalPolishIsMoreAccurate) {
-  AbsolutePoseEstimator est(100);
-  std::vector<uint8_t> mask(100);
-  double sum_once = 0, sum_repeated = 0;
-  const int trials = 120;
-  for (int t = 0; t < trials; ++t) {
-    uint64_t seed = BaseSeed() * 7 + t, rng = seed;
-    SCOPED_TRACE(SeedTrace(seed));
-    const Scene s = MakeScene(rng, 100, 0.2, 1.0, false);
-    AbsolutePoseOptions o = DefaultOptions();
-    o.final_inlier_sigmas = 0;  // the polish alone, before the final refit's own reselection
-    o.polish_rounds = 1;
-    uint64_t r1 = seed, r2 = seed;
-    const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), r1, mask.data());
-    o.polish_rounds = 4;
-    const AbsolutePoseResult b = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), r2, mask.data());
-    ASSERT_TRUE(a.success);
-    ASSERT_TRUE(b.success);
-    sum_once += (a.world_from_cam.position - s.truth.position).norm();
-    sum_repeated += (b.world_from_cam.position - s.truth.position).norm();
-  }
-  std::printf("mean position error: one polish %.4f m, repeated %.4f m\n", sum_once / trials, sum_repeated / trials);
-  EXPECT_LT(sum_repeated, 0.95 * sum_once);  // measured: 11-15% lower at seeds 1-8
+  AbsolutePoseOptions once = DefaultOptions();
+  once.final_inlier_sigmas = 0;  // the polish alone, before the final refit's own reselection
+  once.polish_rounds = 1;
+  AbsolutePoseOptions repeated = once;
+  repeated.polish_rounds = 4;
+  const PairedErrors e = MeanPositionErrors(100, 0.2, 120, BaseSeed() * 7, once, repeated);
+  std::printf("mean position error: one polish %.4f m, repeated %.4f m\n", e.first, e.second);
+  EXPECT_LT(e.second, 0.95 * e.first);  // measured: 11-15% lower at seeds 1-8
   AbsolutePoseOptions bad = DefaultOptions();
   bad.polish_rounds = -1;
   EXPECT_FALSE(bad.Check(nullptr));
@@ -351,31 +371,20 @@ TEST(AbsolutePose, TruncatedRayleighSigmaRecoversTheNoise) {
 // the 2 px threshold, with 1 px noise (where the threshold cuts 14% of the
 // inliers): random scenes of 100 points with 20% and 80% outliers.
 TEST(AbsolutePose, NoiseAdaptiveFinalRefitIsMoreAccurate) {
-  AbsolutePoseEstimator est(100);
-  std::vector<uint8_t> mask(100);
+  AbsolutePoseOptions fixed = DefaultOptions();
+  fixed.final_inlier_sigmas = 0;
+  AbsolutePoseOptions adaptive = DefaultOptions();
+  adaptive.final_inlier_sigmas = 3.5;
+  adaptive.final_refit_rounds = 3;
   for (double outliers : {0.2, 0.8}) {
-    double sum_fixed = 0, sum_adaptive = 0;
-    const int trials = outliers > 0.5 ? 60 : 120;
-    for (int t = 0; t < trials; ++t) {
-      uint64_t seed = BaseSeed() * 11 + t + static_cast<uint64_t>(1000 * outliers), rng = seed;
-      SCOPED_TRACE(SeedTrace(seed));
-      const Scene s = MakeScene(rng, 100, outliers, 1.0, false);
-      AbsolutePoseOptions o = DefaultOptions();
-      o.final_inlier_sigmas = 0;
-      uint64_t r1 = seed, r2 = seed;
-      const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), r1, mask.data());
-      o.final_inlier_sigmas = 3.5;
-      o.final_refit_rounds = 3;
-      const AbsolutePoseResult b = est.Estimate(s.x.data(), s.X.data(), 100, nullptr, o, FarDeadline(), r2, mask.data());
-      ASSERT_TRUE(a.success);
-      ASSERT_TRUE(b.success);
-      EXPECT_LT((b.world_from_cam.position - s.truth.position).norm(), 1.0);
-      sum_fixed += (a.world_from_cam.position - s.truth.position).norm();
-      sum_adaptive += (b.world_from_cam.position - s.truth.position).norm();
-    }
+    const PairedErrors e = MeanPositionErrors(
+        100, outliers, outliers > 0.5 ? 60 : 120, BaseSeed() * 11 + static_cast<uint64_t>(1000 * outliers), fixed,
+        adaptive, [](const Scene& s, const AbsolutePoseResult&, const AbsolutePoseResult& b) {
+          EXPECT_LT((b.world_from_cam.position - s.truth.position).norm(), 1.0);
+        });
     std::printf("%.0f%% outliers: mean position error fixed set %.4f m, noise-adaptive %.4f m\n", 100 * outliers,
-                sum_fixed / trials, sum_adaptive / trials);
-    EXPECT_LT(sum_adaptive, 0.9 * sum_fixed) << 100 * outliers << "% outliers";
+                e.first, e.second);
+    EXPECT_LT(e.second, 0.9 * e.first) << 100 * outliers << "% outliers";
   }
   AbsolutePoseOptions bad = DefaultOptions();
   bad.final_inlier_sigmas = -1;
@@ -391,32 +400,20 @@ TEST(AbsolutePose, NoiseAdaptiveFinalRefitIsMoreAccurate) {
 // 50% outliers, 1 px noise; a cap of 24 (the default is 256) to make any
 // loss show.
 TEST(AbsolutePose, LocalOptimisationOnASubsetIsAsAccurate) {
-  const int n = 1000;
-  AbsolutePoseEstimator est(n);
-  std::vector<uint8_t> mask(n);
+  AbsolutePoseOptions all = DefaultOptions();
+  all.lo_max_points = 0;
+  AbsolutePoseOptions subset = DefaultOptions();
+  subset.lo_max_points = 24;
   for (double outliers : {0.0, 0.5}) {
-    double sum_all = 0, sum_subset = 0;
-    const int trials = 30;
-    for (int t = 0; t < trials; ++t) {
-      uint64_t seed = BaseSeed() * 17 + t + static_cast<uint64_t>(1000 * outliers), rng = seed;
-      SCOPED_TRACE(SeedTrace(seed));
-      const Scene s = MakeScene(rng, n, outliers, 1.0, false);
-      AbsolutePoseOptions o = DefaultOptions();
-      o.lo_max_points = 0;
-      uint64_t r1 = seed, r2 = seed;
-      const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), n, nullptr, o, FarDeadline(), r1, mask.data());
-      o.lo_max_points = 24;
-      const AbsolutePoseResult b = est.Estimate(s.x.data(), s.X.data(), n, nullptr, o, FarDeadline(), r2, mask.data());
-      ASSERT_TRUE(a.success);
-      ASSERT_TRUE(b.success);
-      // The same inliers: at most a few at the threshold's edge differ.
-      EXPECT_NEAR(b.num_inliers, a.num_inliers, 0.01 * a.num_inliers);
-      sum_all += (a.world_from_cam.position - s.truth.position).norm();
-      sum_subset += (b.world_from_cam.position - s.truth.position).norm();
-    }
+    const PairedErrors e = MeanPositionErrors(
+        1000, outliers, 30, BaseSeed() * 17 + static_cast<uint64_t>(1000 * outliers), all, subset,
+        [](const Scene&, const AbsolutePoseResult& a, const AbsolutePoseResult& b) {
+          // The same inliers: at most a few at the threshold's edge differ.
+          EXPECT_NEAR(b.num_inliers, a.num_inliers, 0.01 * a.num_inliers);
+        });
     std::printf("%.0f%% outliers: mean position error LO on all inliers %.4f m, on 24 %.4f m\n", 100 * outliers,
-                sum_all / trials, sum_subset / trials);
-    EXPECT_LT(sum_subset, 1.1 * sum_all) << 100 * outliers << "% outliers";
+                e.first, e.second);
+    EXPECT_LT(e.second, 1.1 * e.first) << 100 * outliers << "% outliers";
   }
   AbsolutePoseOptions bad = DefaultOptions();
   bad.lo_max_points = 5;  // EPnP needs 6

@@ -54,7 +54,7 @@ struct RuntimeProfile {
   bool verify_neighbourhood = true;        // locality-preserving filter (repetitive facades)
   bool verify_homography = true;           // per-cutout homography RANSAC
   double verify_homography_px = 8.0;       // transfer error threshold; cutouts are piecewise planar
-  int verify_min_matches = 8;              // a candidate with fewer verified matches is dropped
+  int verify_min_matches = 6;              // a candidate with fewer verified matches is dropped (firmware_cfg/README.md)
   bool pool_candidates = true;             // one RANSAC over the matches of all candidates;
                                            // false: only the candidate with most verified matches
 

@@ -33,7 +33,7 @@ match_kernel: "best"
 verify_neighbourhood: true
 verify_homography: true
 verify_homography_px: 8.0
-verify_min_matches: 8
+verify_min_matches: 6
 pool_candidates: true
 
 # ---- pose ----

@@ -1,6 +1,6 @@
 # mavloc: offline tile builder + embedded-style runtime localizer.
 # One library per top-level folder; the link lists below are the architecture
-# (DESIGN.md): runtime never links builder, Embree, OpenImageIO or OpenEXR.
+# (DESIGN.md): the runtime links only what a companion computer carries.
 cmake_minimum_required(VERSION 3.22)
 project(mavloc VERSION 0.1.0 LANGUAGES CXX)
 
@@ -40,7 +40,7 @@ if(MAVLOC_NATIVE)
 endif()
 
 # ---- dependencies (facts in DESIGN.md) -------------------------------------
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc features2d calib3d flann imgcodecs videoio)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc features2d calib3d flann imgcodecs)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PROJ 9 REQUIRED CONFIG)
 find_package(FlatBuffers 2 REQUIRED CONFIG)
@@ -69,6 +69,16 @@ function(mavloc_add_programs folder)
   endforeach()
 endfunction()
 
+# What the runtime may load (checked at the end of this file and after every
+# link of mavloc-localize, runtime/CMakeLists.txt). mavloc_runtime_pending:
+# the OpenCV modules the runtime still links until its own decoder and
+# feature extractor replace them; remove a name once it is gone.
+set(mavloc_runtime_pending "features2d|imgcodecs")
+set(MAVLOC_RUNTIME_MAX_LIBRARIES 0 CACHE STRING "Most shared libraries mavloc-localize may load (0: not checked)")
+set(mavloc_runtime_check
+  ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:mavloc-localize> -DMAX_LIBRARIES=${MAVLOC_RUNTIME_MAX_LIBRARIES}
+  -DPENDING=${mavloc_runtime_pending} -P ${CMAKE_SOURCE_DIR}/cmake/check_runtime_libraries.cmake)
+
 add_subdirectory(schemas)
 add_subdirectory(common)
 add_subdirectory(builder)
@@ -82,8 +92,16 @@ endif()
 
 # ---- architecture check: the runtime stays lean -----------------------------
 # Walks the runtime library's link closure and fails the configure step if a
-# heavy builder-side dependency crept in.
-function(mavloc_collect_links target out_var)
+# builder-side or desktop dependency crept in.
+set(mavloc_runtime_forbidden
+  "mavloc_builder|mavloc_geodesy|mavloc_tools|embree|OpenImageIO|OpenEXR|Imath|PROJ|proj|GEOGRAPHICLIB|[Gg]eographic|sqlite"
+  "|opencv_(videoio|highgui|calib3d|flann|dnn|ml|objdetect|photo|stitching|video)$"
+  "|opencv_(features2d|imgcodecs)$")
+string(JOIN "" mavloc_runtime_forbidden ${mavloc_runtime_forbidden})
+string(REPLACE "|opencv_(${mavloc_runtime_pending})$" "" mavloc_runtime_forbidden "${mavloc_runtime_forbidden}")
+# The link closure of a target; the libraries of targets matching `stop` are
+# not followed (a pending module brings its own, e.g. features2d brings flann).
+function(mavloc_collect_links target stop out_var)
   set(seen "")
   set(todo ${target})
   while(todo)
@@ -93,6 +111,9 @@ function(mavloc_collect_links target out_var)
       continue()
     endif()
     list(APPEND seen ${t})
+    if(stop AND t MATCHES "opencv_(${stop})$")
+      continue()
+    endif()
     get_target_property(libs ${t} LINK_LIBRARIES)
     get_target_property(ilibs ${t} INTERFACE_LINK_LIBRARIES)
     foreach(l IN LISTS libs ilibs)
@@ -103,9 +124,16 @@ function(mavloc_collect_links target out_var)
   endwhile()
   set(${out_var} ${seen} PARENT_SCOPE)
 endfunction()
-mavloc_collect_links(mavloc_runtime runtime_links)
+mavloc_collect_links(mavloc-localize "${mavloc_runtime_pending}" runtime_links)
 foreach(l IN LISTS runtime_links)
-  if(l MATCHES "embree|OpenImageIO|OpenEXR|Imath|mavloc_builder")
-    message(FATAL_ERROR "mavloc_runtime links ${l}: the runtime must not depend on builder, Embree, OpenImageIO or OpenEXR (DESIGN.md)")
+  if(l MATCHES "${mavloc_runtime_forbidden}")
+    message(FATAL_ERROR "mavloc-localize links ${l}: the runtime must not depend on the builder, PROJ, "
+      "GeographicLib, sqlite, Embree, OpenImageIO, OpenEXR or OpenCV's videoio, highgui, calib3d, flann (DESIGN.md)")
   endif()
 endforeach()
+
+# The same on the built program, as the loader sees it
+# (cmake/check_runtime_libraries.cmake), as the ctest test runtime_libraries.
+if(MAVLOC_TESTS)
+  add_test(NAME runtime_libraries COMMAND ${mavloc_runtime_check})
+endif()

@@ -13,7 +13,7 @@ else()
   set(kind INTERFACE)
 endif()
 target_link_libraries(mavloc_builder ${kind}
-  mavloc_common embree OpenImageIO::OpenImageIO OpenEXR::OpenEXR
+  mavloc_common mavloc_geodesy embree OpenImageIO::OpenImageIO OpenEXR::OpenEXR
   opencv_core opencv_imgproc opencv_features2d opencv_imgcodecs opencv_flann Threads::Threads)
 # The view simulation extracts features with the runtime's extractor
 # (runtime/features.h), so database and query descriptors are of one kind.

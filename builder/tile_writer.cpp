@@ -12,8 +12,12 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
 
 #include "common/error.h"
+#include "common/geo_transform_fit.h"
 
 namespace mavloc {
 namespace {
@@ -143,6 +147,43 @@ void RemoveStaleTemps(const std::string& path) {
   }
 }
 
+// One Geodesy per CRS for the life of the process: opening PROJ's database
+// costs far more than the fit, and tests write many tiles.
+const Geodesy& GeodesyFor(const std::string& crs) {
+  static std::mutex mutex;
+  static std::map<std::string, std::unique_ptr<Geodesy>> cache;
+  std::lock_guard<std::mutex> lock(mutex);
+  std::unique_ptr<Geodesy>& g = cache[crs];
+  if (!g) g = std::make_unique<Geodesy>(crs);
+  return *g;
+}
+
+// The box the WGS84 transform must hold over (TileContent::geo_margin_m).
+GeoBox GeoExtentOf(const TileContent& c) {
+  GeoBox box{c.origin, c.origin};
+  auto add = [&](const Vec3& p) {
+    box.min = box.min.cwiseMin(p);
+    box.max = box.max.cwiseMax(p);
+  };
+  for (const auto& p : c.panoramas) {
+    add(p.world_from_pano.position);
+    add(p.geotag_world_from_pano.position);
+  }
+  for (const auto& k : c.cutouts) add(k.world_from_cam.position);
+  box.min -= Vec3(c.geo_margin_m, c.geo_margin_m, 500.0);
+  box.max += Vec3(c.geo_margin_m, c.geo_margin_m, 1500.0);
+  return box;
+}
+
+flatbuffers::Offset<fb::GeoPolynomial> PolynomialOf(flatbuffers::FlatBufferBuilder& fbb, const GeoPolynomial& p,
+                                                    const Vec3& input_shift, const Vec3& output_shift) {
+  std::vector<fb::Vec3d> coefficients;
+  for (const Vec3& k : p.coefficients) coefficients.emplace_back(k.x(), k.y(), k.z());
+  const fb::Vec3d centre = RelVec(p.input_centre, input_shift), scale(p.input_scale.x(), p.input_scale.y(), p.input_scale.z());
+  const fb::Vec3d offset = RelVec(p.output_offset, output_shift);
+  return fb::CreateGeoPolynomial(fbb, &centre, &scale, &offset, fbb.CreateVectorOfStructs(coefficients));
+}
+
 }  // namespace
 
 void CheckTileContent(const TileContent& c, const std::string& path) {
@@ -176,6 +217,7 @@ void CheckTileContent(const TileContent& c, const std::string& path) {
   if (!c.feature_quality.empty() && c.feature_quality.size() != features)
     fail("feature_quality and keypoints differ in size");
   if (!(c.grid_cell_m > 0) || !std::isfinite(c.grid_cell_m)) fail("grid_cell_m must be > 0");
+  if (!(c.geo_margin_m >= 0) || !std::isfinite(c.geo_margin_m)) fail("geo_margin_m must be >= 0");
 
   const auto& g = c.global_index;
   uint64_t nodes = 0;
@@ -268,10 +310,26 @@ void WriteTile(const std::string& path, const TileContent& c, const TileWriteOpt
                                                             fp.presmooth_sigma_px, fp.upright,
                                                             fp.local_norm_sigma_px, fp.local_norm_floor);
 
+  const Geodesy* geodesy = nullptr;
+  TileGeoTransform gt;
+  try {
+    geodesy = &GeodesyFor(c.crs);
+    gt = FitTileGeoTransform(*geodesy, GeoExtentOf(c), c.origin.z());
+  } catch (const InputError& e) {
+    throw InputError(path, e.problem());
+  }
+  const Vec3 none = Vec3::Zero();
+  const fb::Vec3d wgs84_min = RelVec(gt.wgs84_extent.min, none), wgs84_max = RelVec(gt.wgs84_extent.max, none);
+  const fb::Vec3d world_min = RelVec(gt.world_extent.min, c.origin), world_max = RelVec(gt.world_extent.max, c.origin);
+  const auto geo = fb::CreateGeoTransform(fbb, PolynomialOf(fbb, gt.world_from_wgs84, none, c.origin),
+                                          PolynomialOf(fbb, gt.wgs84_from_world, c.origin, none), &wgs84_min,
+                                          &wgs84_max, &world_min, &world_max, gt.max_residual_m, gt.default_height_m,
+                                          fbb.CreateString(geodesy->transform().operation_name()));
+
   const fb::Vec3d origin(c.origin.x(), c.origin.y(), c.origin.z());
   const auto root = fb::CreateTile(fbb, fb::SchemaVersion::Current, fbb.CreateString(c.crs), &origin, panoramas,
                                    cutouts, keypoints, c.descriptor_type, c.descriptor_bytes, descriptors, points3d,
-                                   quality, grid_fb, global, provenance, preprocessing);
+                                   quality, grid_fb, global, provenance, preprocessing, geo);
   fb::FinishTileBuffer(fbb, root);
   const uint8_t* payload = fbb.GetBufferPointer();
   const uint64_t payload_size = fbb.GetSize();

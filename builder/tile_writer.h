@@ -1,6 +1,8 @@
 // Writes the tile database (.mavdb, layout in common/tile_format.h) from a
 // plain in-memory TileContent that the builder fills. The spatial grid of
-// cutout positions is derived here, so it always agrees with the cutouts.
+// cutout positions and the WGS84 <-> world transform over the tile's extent
+// (common/geo_transform.h, fitted with PROJ) are derived here, so they
+// always agree with the cutouts.
 //
 // Atomic: the file is written to "<path>.tmp-<pid>", fsynced, renamed over
 // <path>, and the directory fsynced. On any failure the temp file is removed
@@ -78,6 +80,10 @@ struct TileContent {
   std::vector<float> feature_quality;   // per feature, or empty
   TileFeaturePreprocessing feature_preprocessing;  // how the descriptors were computed
   double grid_cell_m = 25.0;            // spatial index cell size
+  // The WGS84 transform holds over the box of the panoramas and cutouts
+  // grown by this margin horizontally, and over their heights from 500 m
+  // below to 1500 m above (GPS heights in a city are tens of metres off).
+  double geo_margin_m = 1000.0;
   TileContentGlobalIndex global_index;
   TileContentProvenance provenance;
 };

@@ -1,10 +1,18 @@
-# mavloc_common: conventions, camera models, geodesy, dataset I/O, PnP and
-# RANSAC, the tile reader. Light dependencies only: the runtime links it.
+# Two libraries:
+#   mavloc_common   conventions, camera models, dataset I/O, PnP and RANSAC,
+#                   the tile reader and its WGS84 transform. Light
+#                   dependencies only (Eigen, OpenCV core, FlatBuffers): the
+#                   runtime links it.
+#   mavloc_geodesy  PROJ and GeographicLib (geodesy.h) and the fit of the
+#                   tile's WGS84 transform (geo_transform_fit.h): builder and
+#                   tools only.
+set(MAVLOC_GEODESY_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/geodesy.cpp ${CMAKE_CURRENT_SOURCE_DIR}/geo_transform_fit.cpp)
 file(GLOB MAVLOC_COMMON_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+list(REMOVE_ITEM MAVLOC_COMMON_SOURCES ${MAVLOC_GEODESY_SOURCES})
 add_library(mavloc_common STATIC ${MAVLOC_COMMON_SOURCES})
-target_link_libraries(mavloc_common
-  PUBLIC Eigen3::Eigen opencv_core opencv_imgproc opencv_calib3d mavloc_schemas
-  PRIVATE PROJ::proj PkgConfig::GEOGRAPHICLIB)
+target_link_libraries(mavloc_common PUBLIC Eigen3::Eigen opencv_core mavloc_schemas)
+add_library(mavloc_geodesy STATIC ${MAVLOC_GEODESY_SOURCES})
+target_link_libraries(mavloc_geodesy PUBLIC mavloc_common PRIVATE PROJ::proj PkgConfig::GEOGRAPHICLIB)
 
 # ---- geodesy: the CHENyx06 grids under the names PROJ looks for -------------
 # Debian's proj-data ships CHENYX06a.gsb / CHENYX06_etrs.gsb while PROJ 9
@@ -55,4 +63,4 @@ foreach(_grid "CHENyx06a.gsb|ch_swisstopo_CHENyx06a.tif|CHENYX06a.gsb"
   file(CREATE_LINK ${_mavloc_gsb} ${MAVLOC_PROJ_GRID_DIR}/${_expected} SYMBOLIC COPY_ON_ERROR)
   message(STATUS "PROJ grid ${_expected} -> ${_mavloc_gsb}")
 endforeach()
-target_compile_definitions(mavloc_common PRIVATE MAVLOC_PROJ_GRID_DIR="${MAVLOC_PROJ_GRID_DIR}")
+target_compile_definitions(mavloc_geodesy PRIVATE MAVLOC_PROJ_GRID_DIR="${MAVLOC_PROJ_GRID_DIR}")

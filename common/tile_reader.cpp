@@ -192,6 +192,45 @@ void TileReader::Verify(const TileOpenOptions& options, int fd) {
   VerifyContent();
 }
 
+namespace {
+
+Vec3 Vec3Of(const fb::Vec3d* v) { return Vec3(v->x(), v->y(), v->z()); }
+
+// Empty if the polynomial is complete, else what is missing.
+std::string ReadPolynomial(const fb::GeoPolynomial* in, const Vec3& input_shift, const Vec3& output_shift,
+                           GeoPolynomial* out) {
+  if (in == nullptr || in->input_centre() == nullptr || in->input_scale() == nullptr ||
+      in->output_offset() == nullptr || in->coefficients() == nullptr)
+    return "incomplete polynomial";
+  if (in->coefficients()->size() != kGeoPolynomialTerms)
+    return std::to_string(in->coefficients()->size()) + " coefficients, expected " +
+           std::to_string(kGeoPolynomialTerms);
+  out->input_centre = Vec3Of(in->input_centre()) + input_shift;
+  out->input_scale = Vec3Of(in->input_scale());
+  out->output_offset = Vec3Of(in->output_offset()) + output_shift;
+  for (flatbuffers::uoffset_t k = 0; k < kGeoPolynomialTerms; ++k)
+    out->coefficients[k] = Vec3Of(in->coefficients()->Get(k));
+  return {};
+}
+
+}  // namespace
+
+void TileReader::ReadGeoTransform() {
+  const fb::GeoTransform* g = root_->geo_transform();
+  if (g == nullptr || g->wgs84_min() == nullptr || g->wgs84_max() == nullptr || g->world_min() == nullptr ||
+      g->world_max() == nullptr)
+    throw InputError(path_, "no WGS84 transform (GeoTransform): rebuild the tile with a matching mavloc-build");
+  const Vec3 none = Vec3::Zero();
+  std::string why = ReadPolynomial(g->world_from_wgs84(), none, origin_, &geo_transform_.world_from_wgs84);
+  if (why.empty()) why = ReadPolynomial(g->wgs84_from_world(), origin_, none, &geo_transform_.wgs84_from_world);
+  geo_transform_.wgs84_extent = GeoBox{Vec3Of(g->wgs84_min()), Vec3Of(g->wgs84_max())};
+  geo_transform_.world_extent = GeoBox{Vec3Of(g->world_min()) + origin_, Vec3Of(g->world_max()) + origin_};
+  geo_transform_.max_residual_m = g->max_residual_m();
+  geo_transform_.default_height_m = g->default_height_m();
+  if (why.empty()) why = CheckGeoTransform(geo_transform_);
+  if (!why.empty()) throw InputError(path_, "WGS84 transform: " + why);
+}
+
 // Cross references the FlatBuffers Verifier cannot know about; after these
 // checks no accessor can read outside the mapping, even with the checksum
 // skipped.
@@ -217,6 +256,7 @@ void TileReader::VerifyContent() {
     const std::string why = CheckFeaturePreprocessing(feature_preprocessing_);
     if (!why.empty()) fail("feature preprocessing: " + why);
   }
+  ReadGeoTransform();
   const size_t features = keypoints_.size();
   if (features > 0 && descriptor_bytes_ == 0) fail("descriptor_bytes is 0 but there are features");
   if (descriptors_.size() != features * static_cast<uint64_t>(descriptor_bytes_))

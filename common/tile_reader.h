@@ -20,6 +20,7 @@
 #include <string_view>
 
 #include "common/camera.h"
+#include "common/geo_transform.h"
 #include "common/rotation.h"
 #include "common/tile_format.h"
 
@@ -97,6 +98,8 @@ class TileReader {
   std::string_view crs() const;
   // Absolute E, N, U of the local origin; every stored position is relative to it.
   Vec3 origin() const { return origin_; }
+  // WGS84 <-> world over the tile's extent (common/geo_transform.h).
+  const TileGeoTransform& geo_transform() const { return geo_transform_; }
 
   // ---- panoramas and cutouts -------------------------------------------------
   size_t num_panoramas() const;
@@ -163,6 +166,7 @@ class TileReader {
   TileReader() = default;
   void Verify(const TileOpenOptions& options, int fd);
   void VerifyContent();
+  void ReadGeoTransform();
 
   std::string path_;
   const uint8_t* map_ = nullptr;
@@ -172,6 +176,7 @@ class TileReader {
   double open_ms_ = 0;
   const fb::Tile* root_ = nullptr;
   Vec3 origin_ = Vec3::Zero();
+  TileGeoTransform geo_transform_;
   fb::DescriptorType descriptor_type_ = fb::DescriptorType::None;
   TileFeaturePreprocessing feature_preprocessing_;
   uint32_t descriptor_bytes_ = 0;

@@ -1,6 +1,8 @@
 # mavloc_runtime: frame sources, undistortion, candidates, matcher,
 # verification, pose, uncertainty, tracker, time budget, sinks.
-# Never links builder, Embree, OpenImageIO or OpenEXR (checked at the top).
+# Links only what a companion computer carries: never the builder, PROJ,
+# GeographicLib, Embree, OpenImageIO, OpenEXR or OpenCV's videoio, calib3d,
+# highgui (checked at the top, on the link closure and on the program's ldd).
 file(GLOB MAVLOC_RUNTIME_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 list(FILTER MAVLOC_RUNTIME_SOURCES EXCLUDE REGEX "_main\\.cpp$")
 if(MAVLOC_RUNTIME_SOURCES)
@@ -11,6 +13,7 @@ else()
   set(kind INTERFACE)
 endif()
 target_link_libraries(mavloc_runtime ${kind}
-  mavloc_common opencv_core opencv_imgproc opencv_features2d opencv_calib3d opencv_flann
-  opencv_imgcodecs opencv_videoio PkgConfig::LIBV4L2 Threads::Threads)
+  mavloc_common opencv_core opencv_imgproc opencv_features2d opencv_imgcodecs PkgConfig::LIBV4L2 Threads::Threads)
 mavloc_add_programs(runtime mavloc_runtime)
+# The program's shared libraries are checked after every link (top CMakeLists.txt).
+add_custom_command(TARGET mavloc-localize POST_BUILD COMMAND ${mavloc_runtime_check} VERBATIM)

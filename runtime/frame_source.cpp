@@ -14,7 +14,6 @@
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
 #include "common/error.h"
 
@@ -104,47 +103,6 @@ FrameRead FlightFolderSource::Next(Frame* frame) {
 
 std::string FlightFolderSource::Describe() const {
   return "flight folder " + dir_ + " (" + std::to_string(frames_.size()) + " frames)";
-}
-
-// ---- video file -------------------------------------------------------------------
-
-struct VideoFileSource::Impl {
-  cv::VideoCapture capture;
-  cv::Mat bgr;
-};
-
-VideoFileSource::VideoFileSource(const std::string& path) : path_(path), impl_(std::make_unique<Impl>()) {
-  if (!fs::exists(path)) throw InputError(path, "video file not found");
-  if (!impl_->capture.open(path, cv::CAP_ANY) || !impl_->capture.isOpened())
-    throw InputError(path, "cannot open the video (unknown container or codec)");
-  fps_ = impl_->capture.get(cv::CAP_PROP_FPS);
-  const double count = impl_->capture.get(cv::CAP_PROP_FRAME_COUNT);
-  frame_count_ = count > 0 ? static_cast<long long>(count) : -1;
-}
-
-VideoFileSource::~VideoFileSource() = default;
-
-FrameRead VideoFileSource::Next(Frame* frame) {
-  const SteadyClock::time_point start = SteadyClock::now();
-  if (!impl_->capture.read(impl_->bgr) || impl_->bgr.empty()) return FrameRead::kEnd;
-  frame->frame_id = next_id_;
-  const double pos_ms = impl_->capture.get(cv::CAP_PROP_POS_MSEC);
-  frame->t_s = fps_ > 0 ? static_cast<double>(next_id_) / fps_ : pos_ms / 1000.0;
-  ++next_id_;
-  frame->gps_lat_deg.reset();
-  frame->gps_lon_deg.reset();
-  frame->gps_height_m.reset();
-  frame->mag_yaw_deg.reset();
-  frame->agl_m.reset();
-  frame->message.clear();
-  ToGray(impl_->bgr, &frame->gray);
-  frame->captured = SteadyClock::now();
-  frame->capture_ms = MsBetween(start, frame->captured);
-  return FrameRead::kFrame;
-}
-
-std::string VideoFileSource::Describe() const {
-  return "video " + path_ + (frame_count_ > 0 ? " (" + std::to_string(frame_count_) + " frames)" : "");
 }
 
 // ---- V4L2 camera ----------------------------------------------------------------

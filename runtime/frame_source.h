@@ -1,6 +1,6 @@
 // Where camera frames come from: a flight folder of DATASET.md
-// (frames.csv + images/), a video file (cv::VideoCapture), or a V4L2 camera
-// (libv4l2, memory-mapped streaming). Every source hands out 8-bit gray
+// (frames.csv + images/) or a V4L2 camera (libv4l2, memory-mapped
+// streaming), the two sources a drone has. Every source hands out 8-bit gray
 // frames with their metadata; a frame that cannot be read becomes a
 // bad_frame item with a message, never a crash and never a missing row.
 //
@@ -49,7 +49,7 @@ class FrameSource {
   virtual std::string Describe() const = 0;
   // The camera the source knows (a flight folder's camera.yaml), if any.
   virtual const CameraInfo* camera() const { return nullptr; }
-  // Frames expected in total, or -1 if unknown (video, live camera).
+  // Frames expected in total, or -1 if unknown (live camera).
   virtual long long expected_frames() const { return -1; }
   // A live source (camera) drops nothing but cannot be paused indefinitely.
   virtual bool live() const { return false; }
@@ -73,26 +73,6 @@ class FlightFolderSource : public FrameSource {
   std::optional<CameraInfo> camera_;
   size_t next_ = 0;
   std::vector<unsigned char> bytes_;  // file contents, reused
-};
-
-// A video file through cv::VideoCapture. frame_id counts from 0; t_s is the
-// container's time stamp (or frame_id / fps). Throws InputError if the file
-// cannot be opened.
-class VideoFileSource : public FrameSource {
- public:
-  explicit VideoFileSource(const std::string& path);
-  ~VideoFileSource() override;
-  FrameRead Next(Frame* frame) override;
-  std::string Describe() const override;
-  long long expected_frames() const override { return frame_count_; }
-
- private:
-  std::string path_;
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
-  long long next_id_ = 0;
-  long long frame_count_ = -1;
-  double fps_ = 0;
 };
 
 // A V4L2 camera through libv4l2: VIDIOC_S_FMT (YUYV preferred, else MJPEG),

@@ -18,12 +18,11 @@
 namespace {
 
 constexpr const char* kUsage =
-    "usage: mavloc-localize --db TILE.mavdb (--flight DIR | --video FILE | --v4l2 /dev/videoN)\n"
+    "usage: mavloc-localize --db TILE.mavdb (--flight DIR | --v4l2 /dev/videoN)\n"
     "                       --out poses.csv [--camera camera.yaml] [--profile FILE]\n"
     "                       [--deterministic] [--threads 1|2] [--budget-ms MS] [--seed N]\n"
     "                       [--max-frames N] [--verbose]\n"
     "  --flight DIR     DATASET.md flight folder (frames.csv, images/, camera.yaml)\n"
-    "  --video FILE     a video file (needs --camera)\n"
     "  --v4l2 DEV       a V4L2 camera, memory-mapped streaming (needs --camera)\n"
     "  --camera FILE    camera.yaml; overrides the flight folder's\n"
     "  --profile FILE   runtime profile (firmware_cfg/profiles/default.yaml documents the default)\n"
@@ -41,7 +40,7 @@ int Refuse(const std::string& what) {
 
 int main(int argc, char** argv) {
   using namespace mavloc;
-  std::string db, flight, video, v4l2, out, camera_path, profile_path;
+  std::string db, flight, v4l2, out, camera_path, profile_path;
   bool deterministic = false, verbose = false;
   int threads = -1;
   double budget_ms = -1;
@@ -66,7 +65,6 @@ int main(int argc, char** argv) {
     };
     if (a == "--db") db = value();
     else if (a == "--flight") flight = value();
-    else if (a == "--video") video = value();
     else if (a == "--v4l2") v4l2 = value();
     else if (a == "--out") out = value();
     else if (a == "--camera") camera_path = value();
@@ -85,9 +83,9 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  const int sources = !flight.empty() + !video.empty() + !v4l2.empty();
+  const int sources = !flight.empty() + !v4l2.empty();
   if (db.empty() || out.empty() || sources != 1) {
-    std::fprintf(stderr, "mavloc-localize: need --db, --out and exactly one of --flight, --video, --v4l2\n%s", kUsage);
+    std::fprintf(stderr, "mavloc-localize: need --db, --out and exactly one of --flight, --v4l2\n%s", kUsage);
     return 2;
   }
 
@@ -113,9 +111,6 @@ int main(int argc, char** argv) {
       source = std::make_unique<FlightFolderSource>(flight);
       if (!camera && source->camera()) camera = *source->camera();
       if (!camera) return Refuse(flight + ": no camera.yaml in the flight folder; pass --camera");
-    } else if (!video.empty()) {
-      if (!camera) return Refuse("--video needs --camera camera.yaml");
-      source = std::make_unique<VideoFileSource>(video);
     } else {
       if (!camera) return Refuse("--v4l2 needs --camera camera.yaml");
       source = std::make_unique<V4l2Source>(v4l2, camera->camera.width, camera->camera.height, max_frames);
@@ -138,7 +133,7 @@ int main(int argc, char** argv) {
     TimingCounters counters;
     std::unique_ptr<TrackingStage> tracking;
     if (profile.tracking)
-      tracking = std::make_unique<TrackingStage>(profile, *camera, localizer.undistorted(), localizer.geodesy());
+      tracking = std::make_unique<TrackingStage>(profile, *camera, localizer.undistorted(), localizer.geo_transform());
     const PipelineStats stats = RunPipeline(*source, front, localizer, sink, profile, po, &counters, tracking.get());
     sink.Close();
 

@@ -11,6 +11,7 @@
 
 #include "common/error.h"
 #include "common/random.h"
+#include "runtime/profile_bindings.h"
 
 namespace mavloc {
 
@@ -59,6 +60,7 @@ const char* PriorKindName(PriorKind kind) {
     case PriorKind::kLastPose: return "last_pose";
     case PriorKind::kGps: return "gps";
     case PriorKind::kGlobal: return "global";
+    case PriorKind::kGpsOutsideTile: return "gps_outside_tile";
   }
   return "?";
 }
@@ -80,10 +82,11 @@ FeatureOptions QueryFeatureOptionsForTile(const TileReader& tile) {
   return fo;
 }
 
-bool GpsFixInWorld(const Geodesy& geodesy, const PreparedFrame& frame, Vec3* world) {
-  if (!frame.gps_lat_deg || !frame.gps_lon_deg) return false;
-  *world = geodesy.WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, frame.gps_height_m.value_or(0.0));
-  return world->allFinite();
+GpsFix GpsFixInWorld(const TileGeoTransform& transform, const PreparedFrame& frame, Vec3* world) {
+  if (!frame.gps_lat_deg || !frame.gps_lon_deg) return GpsFix::kNone;
+  const double height = frame.gps_height_m.value_or(transform.default_height_m);
+  return transform.WorldFromWgs84(*frame.gps_lat_deg, *frame.gps_lon_deg, height, world) ? GpsFix::kInTile
+                                                                                        : GpsFix::kOutsideTile;
 }
 
 FrontEnd::FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, const FeatureOptions& tile_features)
@@ -182,25 +185,9 @@ void FrontEnd::Prepare(FrameRead read, const Frame& frame, PreparedFrame* out) {
 namespace {
 
 MatcherOptions MakeMatcherOptions(const RuntimeProfile& p, int compared_bytes) {
-  MatcherOptions o;
+  MatcherOptions o = OptionsFromProfile<MatcherOptions>(p);
   o.descriptor_bytes = compared_bytes;
-  o.ratio = p.match_ratio;
-  o.mutual_check = p.match_mutual;
   o.kernel = MatcherKernelFromName(p.match_kernel);
-  o.max_distance_bits = p.match_max_distance_bits;
-  o.max_query = p.max_keypoints;
-  o.max_db_per_cutout = p.max_db_features_per_cutout;
-  return o;
-}
-
-VerificationOptions MakeVerificationOptions(const RuntimeProfile& p) {
-  VerificationOptions o;
-  o.neighbourhood_check = p.verify_neighbourhood;
-  o.homography_check = p.verify_homography;
-  o.homography_threshold_px = p.verify_homography_px;
-  o.min_inliers = p.verify_min_matches;
-  o.max_matches = p.max_matches;
-  o.seed = p.seed;
   return o;
 }
 
@@ -218,7 +205,7 @@ Localizer::Localizer(const TileReader& tile, const CameraInfo& camera, const Run
       camera_(camera),
       undistorted_(camera.camera.Undistorted()),
       matcher_(MakeMatcherOptions(profile, ComparedBytes(QueryFeatureTypeForTile(tile)))),
-      verifier_(MakeVerificationOptions(profile)),
+      verifier_(OptionsFromProfile<VerificationOptions>(profile)),
       estimator_(profile.max_matches) {
   const FeatureType type = QueryFeatureTypeForTile(tile);
   descriptor_bits_bytes_ = ComparedBytes(type);
@@ -226,7 +213,6 @@ Localizer::Localizer(const TileReader& tile, const CameraInfo& camera, const Run
     throw InputError(tile.path(), "descriptor stride " + std::to_string(tile.descriptor_bytes()) +
                                       " bytes is not a multiple of 8 holding " +
                                       std::to_string(DescriptorBytes(type)) + " bytes");
-  geodesy_ = std::make_unique<Geodesy>(std::string(tile.crs()));
   {
     // Optical axis in the body frame; its yaw is the mounting offset (0 for
     // the default forward-looking camera).
@@ -234,23 +220,15 @@ Localizer::Localizer(const TileReader& tile, const CameraInfo& camera, const Run
     mount_yaw_offset_deg_ = std::hypot(axis.x(), axis.y()) > 1e-6 ? RadToDeg(std::atan2(axis.x(), axis.y())) : 0.0;
   }
 
-  pose_options_.max_reprojection_error_px = profile_.reprojection_threshold_px;
+  pose_options_ = OptionsFromProfile<AbsolutePoseOptions>(profile_);
   pose_options_.focal_px = 0.5 * (undistorted_.fx + undistorted_.fy);
   pose_options_.minimal_solver = MinimalSolver::kP3P;
-  pose_options_.ransac.confidence = profile_.ransac_confidence;
-  pose_options_.ransac.max_iterations = profile_.max_ransac_iterations;
   pose_options_.ransac.min_iterations = std::min(10, profile_.max_ransac_iterations);
-  pose_options_.final_refine_iterations = profile_.refine_iterations;
-  pose_options_.final_inlier_sigmas = profile_.pnp_final_inlier_sigmas;
-  pose_options_.final_refit_rounds = profile_.pnp_final_refit_rounds;
-  pose_options_.lo_max_points = profile_.pnp_lo_max_points;
   pose_options_.body_from_cam = camera_.body_from_cam;
-  pose_options_.sigma_px = profile_.pixel_sigma_px > 0 ? profile_.pixel_sigma_px : -1.0;
+  pose_options_.sigma_px = profile_.pixel_sigma_px > 0 ? profile_.pixel_sigma_px : -1.0;  // <= 0: from the residuals
   std::string why;
   if (!pose_options_.Check(&why)) throw InputError("profile", "pose options: " + why);
-  mc_options_.num_subsets = profile_.monte_carlo_subsets;
-  mc_options_.subset_size = profile_.monte_carlo_subset_size;
-  mc_options_.min_valid_subsets = profile_.monte_carlo_min_valid;
+  mc_options_ = OptionsFromProfile<MonteCarloCovarianceOptions>(profile_);
   if (profile_.monte_carlo_subsets > 0 && !mc_options_.Check(&why))
     throw InputError("profile", "Monte Carlo options: " + why);
 
@@ -422,8 +400,12 @@ int Localizer::SelectCandidates(const PreparedFrame& frame, Deadline deadline) {
       return n;
     }
   }
-  // 2. The frame's GPS fix.
-  if (has_gps_world_) {
+  // 2. The frame's GPS fix; one outside the tile leaves nothing to match.
+  if (gps_fix_ == GpsFix::kOutsideTile) {
+    info_.prior = PriorKind::kGpsOutsideTile;
+    return 0;
+  }
+  if (gps_fix_ == GpsFix::kInTile) {
     const Vec3& w = gps_world_;
     const double heading = frame.mag_yaw_deg ? WrapDeg180(*frame.mag_yaw_deg + mount_yaw_offset_deg_)
                                              : std::numeric_limits<double>::quiet_NaN();
@@ -446,8 +428,74 @@ int Localizer::SelectCandidates(const PreparedFrame& frame, Deadline deadline) {
 }
 
 void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* times) {
+  BeginFrame(frame, out);
+  if (frame.bad) return Finish(frame, PoseStatus::kBadFrame, out);
+  const Deadline deadline = frame.deadline;
+  if (frame.over_budget || deadline.Passed()) {
+    info_.deadline_hit = true;
+    return Finish(frame, PoseStatus::kOverBudget, out);
+  }
+  StageClock clock;
+  uint64_t rng = FrameSeed(profile_.seed, frame.frame_id);
+
+  const int num_candidates = SelectCandidates(frame, deadline);
+  info_.candidates = num_candidates;
+  clock.Lap(times, Stage::kCandidates);
+  if (num_candidates == 0)
+    return Finish(frame, deadline.Passed() ? PoseStatus::kOverBudget : PoseStatus::kNoCandidates, out);
+
+  const int num_matches = MatchCandidates(frame, num_candidates, deadline);
+  info_.matches = num_matches;
+  clock.Lap(times, Stage::kMatch);
+  if (num_matches == 0) return Finish(frame, OverBudgetOr(PoseStatus::kNoMatch), out);
+
+  const int best_group = VerifyCandidates(frame, num_matches, deadline);
+  clock.Lap(times, Stage::kVerify);
+
+  const int n = CollectCorrespondences(frame, num_matches, best_group);
+  info_.verified = n;
+  if (n == 0) return Finish(frame, OverBudgetOr(PoseStatus::kNoMatch), out);
+  if (n < profile_.min_inliers) return Finish(frame, OverBudgetOr(PoseStatus::kTooFewInliers), out);
+
+  const AbsolutePoseResult pr = estimator_.Estimate(x_norm_.data(), X_rel_.data(), n, scores_.data(), pose_options_,
+                                                    deadline.at, rng, inlier_mask_.data());
+  info_.termination = pr.termination;
+  info_.inliers = pr.num_inliers;
+  if (pr.termination == RansacTermination::kDeadline) info_.deadline_hit = true;
+  clock.Lap(times, Stage::kPose);
+  if (!pr.success) return Finish(frame, OverBudgetOr(PoseStatus::kTooFewInliers), out);
+  if (pr.num_inliers < profile_.min_inliers) return Finish(frame, PoseStatus::kTooFewInliers, out);
+  Pose pose = pr.world_from_cam;
+  pose.position += tile_.origin();
+  const uint32_t matched_cutout = MostSupportedCandidate(n, num_candidates);
+
+  Eigen::Matrix4d covariance;
+  const bool have_covariance = EstimateCovariance(pr, deadline, rng, &covariance);
+  CheckAmbiguity(n, pr.num_inliers, pose, deadline, rng);
+  clock.Lap(times, Stage::kCovariance);
+
+  out->inliers = pr.num_inliers;
+  const TileCutoutView cutout = tile_.cutout(matched_cutout);
+  out->cutout.assign(cutout.id.data(), cutout.id.size());  // within the reserved capacity: no allocation
+  Vec3 lat_lon_h = Vec3::Zero();
+  const PoseStatus status = Plausibility(frame, pose, cutout, n, have_covariance, covariance, &lat_lon_h);
+  if (status == PoseStatus::kOk) {
+    out->has_pose = true;
+    out->source = PoseSource::kGlobal;
+    out->world_from_cam = pose;
+    out->lat_deg = lat_lon_h.x();
+    out->lon_deg = lat_lon_h.y();
+    out->yaw_deg = BodyYawDeg(pose.world_from_cam, camera_.body_from_cam);
+    out->covariance = covariance;
+    SetPrior(pose, frame.t_s);
+  }
+  clock.Lap(times, Stage::kOutput);
+  Finish(frame, status, out);
+}
+
+void Localizer::BeginFrame(const PreparedFrame& frame, PoseRecord* out) {
   info_ = SolveInfo{};
-  has_gps_world_ = GpsFixInWorld(*geodesy_, frame, &gps_world_);
+  gps_fix_ = GpsFixInWorld(tile_.geo_transform(), frame, &gps_world_);
   out->frame_id = frame.frame_id;
   out->t_s = frame.t_s;
   out->status = PoseStatus::kNoMatch;
@@ -458,30 +506,22 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
   out->covariance.setZero();
   out->inliers = 0;
   out->cutout.clear();
-  const Deadline deadline = frame.deadline;
-  auto finish = [&](PoseStatus status) {
-    out->status = status;
-    // A frame that used the last pose as its prior and found no pose drops
-    // that prior: the drone may have moved away from it (or it was wrong),
-    // and the next frame starts again from its GPS fix or the global index.
-    if (status != PoseStatus::kOk && info_.prior == PriorKind::kLastPose) has_prior_ = false;
-    out->ms = frame.times[Stage::kCapture] + MsBetween(frame.captured, SteadyClock::now());
-  };
-  if (frame.bad) return finish(PoseStatus::kBadFrame);
-  if (frame.over_budget || deadline.Passed()) {
-    info_.deadline_hit = true;
-    return finish(PoseStatus::kOverBudget);
-  }
-  StageClock clock;
-  uint64_t rng = FrameSeed(profile_.seed, frame.frame_id);
+}
 
-  // ---- candidates ----
-  const int num_candidates = SelectCandidates(frame, deadline);
-  info_.candidates = num_candidates;
-  clock.Lap(times, Stage::kCandidates);
-  if (num_candidates == 0) return finish(deadline.Passed() ? PoseStatus::kOverBudget : PoseStatus::kNoCandidates);
+void Localizer::Finish(const PreparedFrame& frame, PoseStatus status, PoseRecord* out) {
+  out->status = status;
+  // A frame that used the last pose as its prior and found no pose drops
+  // that prior: the drone may have moved away from it (or it was wrong),
+  // and the next frame starts again from its GPS fix or the global index.
+  if (status != PoseStatus::kOk && info_.prior == PriorKind::kLastPose) has_prior_ = false;
+  out->ms = frame.times[Stage::kCapture] + MsBetween(frame.captured, SteadyClock::now());
+}
 
-  // ---- matching ----
+PoseStatus Localizer::OverBudgetOr(PoseStatus status) const {
+  return info_.deadline_hit ? PoseStatus::kOverBudget : status;
+}
+
+int Localizer::MatchCandidates(const PreparedFrame& frame, int num_candidates, Deadline deadline) {
   const int max_db = profile_.max_db_features_per_cutout;
   for (int k = 0; k < num_candidates; ++k) {
     const uint32_t c = candidates_[static_cast<size_t>(k)];
@@ -504,12 +544,12 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
                                         spans_.data(), num_candidates, matches_.data(),
                                         static_cast<int>(matches_.size()), deadline.at);
   if (mr.status == MatchStatus::kOverBudget) info_.deadline_hit = true;
-  const int num_matches = mr.matches;
-  info_.matches = num_matches;
-  clock.Lap(times, Stage::kMatch);
-  if (num_matches == 0) return finish(info_.deadline_hit ? PoseStatus::kOverBudget : PoseStatus::kNoMatch);
+  return mr.matches;
+}
 
-  // ---- verification, per candidate (matches come grouped by candidate) ----
+int Localizer::VerifyCandidates(const PreparedFrame& frame, int num_matches, Deadline deadline) {
+  // The matches come grouped by candidate; each group is verified alone and
+  // kept whole or dropped whole (keep_).
   const Keypoint* qk = frame.features.keypoints();
   const bool verify = profile_.verify_neighbourhood || profile_.verify_homography;
   int best_group = -1, best_group_kept = 0;
@@ -520,7 +560,9 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
     const int count = end - begin;
     const float* xy = spans_[static_cast<size_t>(group)].xy;
     int kept = 0;
-    if (verify && !info_.deadline_hit) {
+    if (!verify) {
+      kept = count;
+    } else if (!info_.deadline_hit) {
       for (int i = 0; i < count; ++i) {
         const DescriptorMatch& m = matches_[static_cast<size_t>(begin + i)];
         PointMatch& p = point_matches_[static_cast<size_t>(i)];
@@ -531,26 +573,23 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
       }
       const VerifyReport vr = verifier_.Verify(point_matches_.data(), count, keep_.data() + begin, deadline.at);
       if (vr.status == VerifyStatus::kOverBudget) info_.deadline_hit = true;
-      if (vr.status == VerifyStatus::kOk && vr.kept >= profile_.verify_min_matches) {
-        kept = vr.kept;
-      } else {
-        std::fill(keep_.begin() + begin, keep_.begin() + end, uint8_t{0});
-      }
-    } else if (!verify) {
-      std::fill(keep_.begin() + begin, keep_.begin() + end, uint8_t{1});
-      kept = count;
-    } else {
-      std::fill(keep_.begin() + begin, keep_.begin() + end, uint8_t{0});
+      if (vr.status == VerifyStatus::kOk && vr.kept >= profile_.verify_min_matches) kept = vr.kept;
     }
+    // Unverified, a group is kept whole; verified, it keeps the verifier's
+    // flags if accepted and is dropped whole if not.
+    if (!verify) std::fill(keep_.begin() + begin, keep_.begin() + end, uint8_t{1});
+    else if (kept == 0) std::fill(keep_.begin() + begin, keep_.begin() + end, uint8_t{0});
     if (kept > best_group_kept) {
       best_group_kept = kept;
       best_group = group;
     }
     begin = end;
   }
-  clock.Lap(times, Stage::kVerify);
+  return best_group;
+}
 
-  // ---- 2D-3D ----
+int Localizer::CollectCorrespondences(const PreparedFrame& frame, int num_matches, int best_group) {
+  const Keypoint* qk = frame.features.keypoints();
   const auto points = tile_.points3d();
   int n = 0;
   for (int i = 0; i < num_matches; ++i) {
@@ -570,35 +609,24 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
     corr_cutout_[static_cast<size_t>(n)] = m.cutout;
     ++n;
   }
-  info_.verified = n;
-  if (n == 0) return finish(info_.deadline_hit ? PoseStatus::kOverBudget : PoseStatus::kNoMatch);
-  if (n < profile_.min_inliers) return finish(info_.deadline_hit ? PoseStatus::kOverBudget : PoseStatus::kTooFewInliers);
+  return n;
+}
 
-  // ---- robust pose ----
-  const AbsolutePoseResult pr = estimator_.Estimate(x_norm_.data(), X_rel_.data(), n, scores_.data(), pose_options_,
-                                                    deadline.at, rng, inlier_mask_.data());
-  info_.termination = pr.termination;
-  info_.inliers = pr.num_inliers;
-  if (pr.termination == RansacTermination::kDeadline) info_.deadline_hit = true;
-  clock.Lap(times, Stage::kPose);
-  if (!pr.success) return finish(info_.deadline_hit ? PoseStatus::kOverBudget : PoseStatus::kTooFewInliers);
-  if (pr.num_inliers < profile_.min_inliers) return finish(PoseStatus::kTooFewInliers);
-  const Vec3 origin = tile_.origin();
-  Pose pose = pr.world_from_cam;
-  pose.position += origin;
-
-  // The matched cutout: the candidate that gave most inliers.
+uint32_t Localizer::MostSupportedCandidate(int n, int num_candidates) {
   std::fill(inliers_per_candidate_.begin(), inliers_per_candidate_.end(), 0);
   for (int i = 0; i < n; ++i)
     if (inlier_mask_[static_cast<size_t>(i)]) ++inliers_per_candidate_[static_cast<size_t>(corr_cutout_[static_cast<size_t>(i)])];
   int best = 0;
   for (int k = 1; k < num_candidates; ++k)
     if (inliers_per_candidate_[static_cast<size_t>(k)] > inliers_per_candidate_[static_cast<size_t>(best)]) best = k;
-  const uint32_t matched_cutout = candidates_[static_cast<size_t>(best)];
+  return candidates_[static_cast<size_t>(best)];
+}
 
-  // ---- covariance ----
+bool Localizer::EstimateCovariance(const AbsolutePoseResult& pr, Deadline deadline, uint64_t& rng,
+                                   Eigen::Matrix4d* covariance) {
   info_.analytic_valid = pr.covariance_valid && pr.enu_yaw_covariance.allFinite();
-  Eigen::Matrix4d cov = pr.enu_yaw_covariance;
+  Eigen::Matrix4d& cov = *covariance;
+  cov = pr.enu_yaw_covariance;
   bool have_cov = info_.analytic_valid;
   if (profile_.covariance != "analytic" && profile_.monte_carlo_subsets > 0 && !deadline.Passed()) {
     const EnuYawCovariance mc = estimator_.MonteCarloCovariance(mc_options_, deadline.at, rng);
@@ -619,113 +647,84 @@ void Localizer::Solve(const PreparedFrame& frame, PoseRecord* out, StageTimes* t
     cov.topLeftCorner<3, 3>().diagonal().array() += profile_.model_position_sigma_m * profile_.model_position_sigma_m;
     cov(3, 3) += profile_.model_yaw_sigma_deg * profile_.model_yaw_sigma_deg;
   }
+  return have_cov;
+}
 
-  // ---- ambiguity (repetitive facades) ----
+void Localizer::CheckAmbiguity(int n, int num_inliers, const Pose& pose, Deadline deadline, uint64_t& rng) {
   // A window grid supports the true pose and poses shifted by whole window
   // or floor periods, each with its own consistent subset of the matches.
   // RANSAC once more on the first pose's outliers: a second pose with a
   // comparable support, elsewhere, means the frame cannot tell them apart.
   // (After the covariance: the estimator's Monte Carlo uses the first problem.)
-  if (profile_.ambiguity_inlier_ratio > 0 && !deadline.Passed()) {
-    int rest = 0;
-    for (int i = 0; i < n; ++i) {
-      if (inlier_mask_[static_cast<size_t>(i)]) continue;
-      x_rest_[static_cast<size_t>(rest)] = x_norm_[static_cast<size_t>(i)];
-      X_rest_[static_cast<size_t>(rest)] = X_rel_[static_cast<size_t>(i)];
-      scores_rest_[static_cast<size_t>(rest)] = scores_[static_cast<size_t>(i)];
-      ++rest;
-    }
-    const int needed = std::max(profile_.min_inliers,
-                                static_cast<int>(std::ceil(profile_.ambiguity_inlier_ratio * pr.num_inliers)));
-    if (rest >= needed) {
-      const AbsolutePoseResult second = estimator_.Estimate(x_rest_.data(), X_rest_.data(), rest, scores_rest_.data(),
-                                                            pose_options_, deadline.at, rng, inlier_mask_rest_.data());
-      if (second.success) {
-        info_.second_inliers = second.num_inliers;
-        info_.second_separation_m = (second.world_from_cam.position + origin - pose.position).norm();
-        info_.ambiguous = second.num_inliers >= needed &&
-                          info_.second_separation_m > profile_.ambiguity_min_separation_m;
-      }
-    }
+  if (profile_.ambiguity_inlier_ratio <= 0 || deadline.Passed()) return;
+  int rest = 0;
+  for (int i = 0; i < n; ++i) {
+    if (inlier_mask_[static_cast<size_t>(i)]) continue;
+    x_rest_[static_cast<size_t>(rest)] = x_norm_[static_cast<size_t>(i)];
+    X_rest_[static_cast<size_t>(rest)] = X_rel_[static_cast<size_t>(i)];
+    scores_rest_[static_cast<size_t>(rest)] = scores_[static_cast<size_t>(i)];
+    ++rest;
   }
-  clock.Lap(times, Stage::kCovariance);
+  const int needed =
+      std::max(profile_.min_inliers, static_cast<int>(std::ceil(profile_.ambiguity_inlier_ratio * num_inliers)));
+  if (rest < needed) return;
+  const AbsolutePoseResult second = estimator_.Estimate(x_rest_.data(), X_rest_.data(), rest, scores_rest_.data(),
+                                                        pose_options_, deadline.at, rng, inlier_mask_rest_.data());
+  if (!second.success) return;
+  info_.second_inliers = second.num_inliers;
+  info_.second_separation_m = (second.world_from_cam.position + tile_.origin() - pose.position).norm();
+  info_.ambiguous = second.num_inliers >= needed && info_.second_separation_m > profile_.ambiguity_min_separation_m;
+}
 
-  // ---- plausibility ----
-  out->inliers = pr.num_inliers;
-  const TileCutoutView cutout = tile_.cutout(matched_cutout);
-  out->cutout.assign(cutout.id.data(), cutout.id.size());  // within the reserved capacity: no allocation
+bool Localizer::SeesInliersFromBehind(const Pose& pose, const Vec3& cutout_camera, int n) const {
+  // The tile has no footprints, so "inside a building" is judged from the
+  // inlier points, which lie on surfaces the cutout's camera sees. A fix
+  // that sees most of them from the opposite side (horizontal viewing
+  // directions more than 135 deg apart) is behind those facades, i.e.
+  // inside the block.
+  int behind = 0, counted = 0;
+  const Vec3 origin = tile_.origin();
+  const Vec3 cam_rel = pose.position - origin, cut_rel = cutout_camera - origin;
+  for (int i = 0; i < n; ++i) {
+    if (!inlier_mask_[static_cast<size_t>(i)]) continue;
+    const Vec3& X = X_rel_[static_cast<size_t>(i)];
+    const Vec2 a(cam_rel.x() - X.x(), cam_rel.y() - X.y());
+    const Vec2 b(cut_rel.x() - X.x(), cut_rel.y() - X.y());
+    const double na = a.norm(), nb = b.norm();
+    if (na < 1e-6 || nb < 1e-6) continue;
+    ++counted;
+    if (a.dot(b) < -0.70710678 * na * nb) ++behind;
+  }
+  return counted > 0 && 2 * behind > counted;
+}
+
+PoseStatus Localizer::Plausibility(const PreparedFrame& frame, const Pose& pose, const TileCutoutView& cutout, int n,
+                                   bool have_covariance, const Eigen::Matrix4d& covariance, Vec3* lat_lon_h) {
   const Vec3 cutout_camera = cutout.world_from_cam.position;
   info_.distance_to_cutout_m = (pose.position - cutout_camera).norm();
-  PoseStatus status = PoseStatus::kOk;
   if (!pose.position.allFinite() || !pose.world_from_cam.allFinite() ||
-      info_.distance_to_cutout_m > profile_.max_distance_to_cutout_m) {
-    status = PoseStatus::kImplausible;
-  } else {
-    const double pano_u = tile_.panorama(cutout.panorama).world_from_pano.position.z();
-    const double ground_u = pano_u - profile_.pano_height_above_ground_m;
-    const double height = pose.position.z() - ground_u;
-    if (height < profile_.min_height_above_ground_m || height > profile_.max_height_above_ground_m) {
-      status = PoseStatus::kImplausible;
-    } else {
-      // Inside a building: the tile has no footprints, so this is judged
-      // from the inlier points, which lie on surfaces the cutout's camera
-      // sees. A fix that sees most of them from the opposite side
-      // (horizontal viewing directions more than 135 deg apart) is behind
-      // those facades, i.e. inside the block.
-      int behind = 0, counted = 0;
-      const Vec3 cam_rel = pose.position - origin, cut_rel = cutout_camera - origin;
-      for (int i = 0; i < n; ++i) {
-        if (!inlier_mask_[static_cast<size_t>(i)]) continue;
-        const Vec3& X = X_rel_[static_cast<size_t>(i)];
-        const Vec2 a(cam_rel.x() - X.x(), cam_rel.y() - X.y());
-        const Vec2 b(cut_rel.x() - X.x(), cut_rel.y() - X.y());
-        const double na = a.norm(), nb = b.norm();
-        if (na < 1e-6 || nb < 1e-6) continue;
-        ++counted;
-        if (a.dot(b) < -0.70710678 * na * nb) ++behind;
-      }
-      if (counted > 0 && 2 * behind > counted) status = PoseStatus::kImplausible;
-    }
-  }
-  if (status == PoseStatus::kOk && profile_.max_distance_to_gps_m > 0 && has_gps_world_ &&
+      info_.distance_to_cutout_m > profile_.max_distance_to_cutout_m)
+    return PoseStatus::kImplausible;
+  const double ground_u = tile_.panorama(cutout.panorama).world_from_pano.position.z() -
+                          profile_.pano_height_above_ground_m;
+  const double height = pose.position.z() - ground_u;
+  if (height < profile_.min_height_above_ground_m || height > profile_.max_height_above_ground_m)
+    return PoseStatus::kImplausible;
+  if (SeesInliersFromBehind(pose, cutout_camera, n)) return PoseStatus::kImplausible;
+  if (profile_.max_distance_to_gps_m > 0 && gps_fix_ == GpsFix::kInTile &&
       std::hypot(pose.position.x() - gps_world_.x(), pose.position.y() - gps_world_.y()) > profile_.max_distance_to_gps_m)
-    status = PoseStatus::kImplausible;
-  if (status == PoseStatus::kOk && frame.agl_m) {
-    const double ground_u = tile_.panorama(cutout.panorama).world_from_pano.position.z() -
-                            profile_.pano_height_above_ground_m;
-    if (std::abs(pose.position.z() - ground_u - *frame.agl_m) > profile_.max_sonar_height_diff_m)
-      status = PoseStatus::kImplausible;
-  }
-  if (status == PoseStatus::kOk && frame.mag_yaw_deg && profile_.max_mag_yaw_diff_deg < 180) {
+    return PoseStatus::kImplausible;
+  if (frame.agl_m && std::abs(height - *frame.agl_m) > profile_.max_sonar_height_diff_m) return PoseStatus::kImplausible;
+  if (frame.mag_yaw_deg && profile_.max_mag_yaw_diff_deg < 180) {
     const double yaw = BodyYawDeg(pose.world_from_cam, camera_.body_from_cam);
-    if (std::abs(WrapDeg180(yaw - *frame.mag_yaw_deg)) > profile_.max_mag_yaw_diff_deg) status = PoseStatus::kImplausible;
+    if (std::abs(WrapDeg180(yaw - *frame.mag_yaw_deg)) > profile_.max_mag_yaw_diff_deg) return PoseStatus::kImplausible;
   }
-  if (status == PoseStatus::kOk && info_.ambiguous) status = PoseStatus::kUncertain;
-  if (status == PoseStatus::kOk) {
-    if (!have_cov) {
-      status = PoseStatus::kUncertain;
-    } else {
-      if (!FixCovarianceWithinLimits(cov, profile_.max_position_sigma_m, profile_.max_yaw_sigma_deg))
-        status = PoseStatus::kUncertain;
-    }
-  }
-  if (status != PoseStatus::kOk) {
-    clock.Lap(times, Stage::kOutput);
-    return finish(status);
-  }
-
-  // ---- output ----
-  out->has_pose = true;
-  out->source = PoseSource::kGlobal;
-  out->world_from_cam = pose;
-  const Vec3 llh = geodesy_->Wgs84FromWorld(pose.position);
-  out->lat_deg = llh.x();
-  out->lon_deg = llh.y();
-  out->yaw_deg = BodyYawDeg(pose.world_from_cam, camera_.body_from_cam);
-  out->covariance = cov;
-  SetPrior(pose, frame.t_s);
-  clock.Lap(times, Stage::kOutput);
-  finish(PoseStatus::kOk);
+  if (info_.ambiguous || !have_covariance ||
+      !FixCovarianceWithinLimits(covariance, profile_.max_position_sigma_m, profile_.max_yaw_sigma_deg))
+    return PoseStatus::kUncertain;
+  // A pose outside the tile's extent has no lat/lon: the tile cannot vouch for it.
+  if (!tile_.geo_transform().Wgs84FromWorld(pose.position, lat_lon_h)) return PoseStatus::kImplausible;
+  return PoseStatus::kOk;
 }
 
 void Localizer::SetPrior(const Pose& pose, double t_s) {

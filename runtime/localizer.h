@@ -36,7 +36,7 @@
 
 #include "common/absolute_pose.h"
 #include "common/dataset_io.h"
-#include "common/geodesy.h"
+#include "common/geo_transform.h"
 #include "common/tile_reader.h"
 #include "runtime/budget.h"
 #include "runtime/features.h"
@@ -76,9 +76,12 @@ FeatureType QueryFeatureTypeForTile(const TileReader& tile);
 // FrontEnd takes the keypoint budget and FAST threshold from the profile.
 FeatureOptions QueryFeatureOptionsForTile(const TileReader& tile);
 
-// The frame's GPS fix in world coordinates (E, N, U); false if the frame has
-// none or it does not convert. The height is GPS's own (often 10 m off).
-bool GpsFixInWorld(const Geodesy& geodesy, const PreparedFrame& frame, Vec3* world);
+// The frame's GPS fix in world coordinates (E, N, U) through the tile's
+// WGS84 transform: kNone if the frame has none, kOutsideTile if it lies
+// outside the extent the transform holds over (*world untouched then). The
+// height is GPS's own (often 10 m off), or the transform's default height.
+enum class GpsFix : uint8_t { kNone, kInTile, kOutsideTile };
+GpsFix GpsFixInWorld(const TileGeoTransform& transform, const PreparedFrame& frame, Vec3* world);
 
 // Whether a fix's (E, N, U m, yaw deg) covariance is certain enough to be
 // `ok`: its largest position axis (any direction, not only E, N or U) at
@@ -113,8 +116,11 @@ class FrontEnd {
   std::unique_ptr<VerticalEdgeSampler> vertical_;  // with tracking, for tracker_vertical, vo_vertical, fix_tilt_sigma_deg
 };
 
-// Where the candidates of a frame came from.
-enum class PriorKind : uint8_t { kNone, kLastPose, kGps, kGlobal };
+// Where the candidates of a frame came from. kGpsOutsideTile: the frame's
+// GPS fix lies outside the tile, which then has nothing to match
+// (no_candidates, without a global search that could only find a
+// look-alike).
+enum class PriorKind : uint8_t { kNone, kLastPose, kGps, kGlobal, kGpsOutsideTile };
 const char* PriorKindName(PriorKind kind);
 
 // Diagnostics of the last Solve(), for logs and tests.
@@ -160,11 +166,35 @@ class Localizer {
 
   const SolveInfo& last_info() const { return info_; }
   const PinholeCamera& undistorted() const { return undistorted_; }
-  const Geodesy& geodesy() const { return *geodesy_; }
+  const TileGeoTransform& geo_transform() const { return tile_.geo_transform(); }
 
  private:
-  struct Correspondence;
+  // The stages of Solve, in order. Each reads and writes the per-frame
+  // buffers below and info_; none allocates.
+  void BeginFrame(const PreparedFrame& frame, PoseRecord* out);
+  // Candidates: the last pose, else the GPS fix, else the global index.
   int SelectCandidates(const PreparedFrame& frame, Deadline deadline);
+  // Descriptor matches against every candidate, grouped by candidate (matches_).
+  int MatchCandidates(const PreparedFrame& frame, int num_candidates, Deadline deadline);
+  // Verification of each candidate's group (keep_); returns the candidate
+  // with most verified matches (-1: none).
+  int VerifyCandidates(const PreparedFrame& frame, int num_matches, Deadline deadline);
+  // The kept matches as normalised 2D - tile 3D pairs (x_norm_, X_rel_, ...).
+  int CollectCorrespondences(const PreparedFrame& frame, int num_matches, int best_group);
+  // The cutout of the candidate with most inliers.
+  uint32_t MostSupportedCandidate(int n, int num_candidates);
+  // The reported (E, N, U, yaw) covariance; false if there is none.
+  bool EstimateCovariance(const AbsolutePoseResult& pr, Deadline deadline, uint64_t& rng, Eigen::Matrix4d* covariance);
+  // Repetitive facades: a second pose in the first one's outliers (info_.ambiguous).
+  void CheckAmbiguity(int n, int num_inliers, const Pose& pose, Deadline deadline, uint64_t& rng);
+  // ok, implausible or uncertain; *lat_lon_h is the pose in WGS84 when ok.
+  PoseStatus Plausibility(const PreparedFrame& frame, const Pose& pose, const TileCutoutView& cutout, int n,
+                          bool have_covariance, const Eigen::Matrix4d& covariance, Vec3* lat_lon_h);
+  bool SeesInliersFromBehind(const Pose& pose, const Vec3& cutout_camera, int n) const;
+  void Finish(const PreparedFrame& frame, PoseStatus status, PoseRecord* out);
+  // over_budget if a deadline cut a stage short, else status.
+  PoseStatus OverBudgetOr(PoseStatus status) const;
+
   // heading_deg: yaw of the drone camera's optical axis (NaN: unknown);
   // cutouts looking more than candidate_max_heading_diff_deg away are skipped.
   // Ranked by distance plus heading and height penalties (profile.h); the
@@ -178,7 +208,6 @@ class Localizer {
   RuntimeProfile profile_;
   CameraInfo camera_;
   PinholeCamera undistorted_;
-  std::unique_ptr<Geodesy> geodesy_;
   Matcher matcher_;
   Verifier verifier_;
   AbsolutePoseEstimator estimator_;
@@ -189,7 +218,7 @@ class Localizer {
 
   // Prior.
   bool has_prior_ = false;
-  bool has_gps_world_ = false;          // this frame's GPS fix (candidates, plausibility)
+  GpsFix gps_fix_ = GpsFix::kNone;      // this frame's GPS fix (candidates, plausibility)
   Vec3 gps_world_ = Vec3::Zero();
   Vec3 prior_position_ = Vec3::Zero();  // absolute
   double prior_t_s_ = 0;

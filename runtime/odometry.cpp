@@ -6,6 +6,7 @@
 #include <limits>
 
 #include "runtime/localizer.h"
+#include "runtime/profile_bindings.h"
 
 namespace mavloc {
 namespace {
@@ -252,42 +253,21 @@ bool FixTiltAgreesWithVertical(const Pose& fix, double fix_yaw_var_deg2, const V
   return angle * angle <= kTiltCheckChi2 * var;
 }
 
-TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& p) {
-  TrackerOptions o;
-  o.gate_chi2 = p.tracker_gate_chi2;
-  o.max_rejected_streak = p.tracker_max_rejected_streak;
-  o.gps_sigma_m = p.tracker_gps_sigma_m;
-  o.gps_height_sigma_m = p.tracker_gps_height_sigma_m;
-  o.max_gap_s = p.tracker_max_gap_s;
-  o.max_position_sigma_m = p.tracker_max_position_sigma_m;
-  o.height_gate_chi2 = p.tracker_height_gate_chi2;
-  o.max_step_turn_deg = p.tracker_max_step_turn_deg;
-  o.init_min_baseline_m = p.tracker_init_min_baseline_m;
-  o.mag_noise_deg = p.tracker_mag_noise_deg;
-  o.mag_bias_sigma_deg = p.tracker_mag_bias_sigma_deg;
-  o.model_position_sigma_m = p.model_position_sigma_m;
-  o.model_yaw_sigma_deg = p.model_yaw_sigma_deg;
-  o.vertical_couples_translation = p.tracker_vertical_coupling;
-  return o;
-}
-
 OdometryOptions OdometryOptionsFromProfile(const RuntimeProfile& p) {
-  OdometryOptions o;
+  OdometryOptions o = OptionsFromProfile<OdometryOptions>(p);
   o.match_kernel = MatcherKernelFromName(p.match_kernel);
-  o.relative.max_error_px = p.vo_max_error_px;
   // The threshold is taken as 3 sigma of the Sampson residual: the
   // Jacobian covariance is consistent then (tests/tracking_test.cpp).
   o.relative.sigma_px = p.vo_max_error_px / 3.0;
   o.relative.ransac.max_iterations = p.vo_max_ransac_iterations;
   o.relative.ransac.min_iterations = std::min(o.relative.ransac.min_iterations, p.vo_max_ransac_iterations);
   o.relative.ransac.confidence = 0.99;
-  o.relative.min_inliers = p.vo_min_inliers;
   o.min_matches = std::max(p.vo_min_inliers, 5);
   return o;
 }
 
 TrackingStage::TrackingStage(const RuntimeProfile& profile, const CameraInfo& camera,
-                             const PinholeCamera& undistorted, const Geodesy& geodesy)
+                             const PinholeCamera& undistorted, const TileGeoTransform& geo_transform)
     : seed_(profile.seed),
       feeds_prior_(profile.tracker_prior),
       use_vertical_(profile.tracker_vertical),
@@ -295,9 +275,9 @@ TrackingStage::TrackingStage(const RuntimeProfile& profile, const CameraInfo& ca
       fix_tilt_sigma_rad_(DegToRad(profile.fix_tilt_sigma_deg)),
       undistorted_(undistorted),
       nominal_up_in_cam_((WorldFromBody(YawPitchRoll{}) * camera.body_from_cam).transpose() * Vec3::UnitZ()),
-      geodesy_(geodesy),
+      geo_transform_(geo_transform),
       odometry_(profile.max_keypoints, undistorted, OdometryOptionsFromProfile(profile)),
-      tracker_(TrackerOptionsFromProfile(profile), camera.body_from_cam) {}
+      tracker_(OptionsFromProfile<TrackerOptions>(profile), camera.body_from_cam) {}
 
 void TrackingStage::RunOdometry(const PreparedFrame& frame, StageTimes* times) {
   StageClock clock;
@@ -382,13 +362,19 @@ void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTi
   last_decision_ = FixDecision::kPending;
   if (last_had_fix_) {
     Vec3 gps = Vec3::Zero();  // read only when have_gps
-    const bool have_gps = GpsFixInWorld(geodesy_, frame, &gps);
+    const bool have_gps = GpsFixInWorld(geo_transform_, frame, &gps) == GpsFix::kInTile;
     if (!frame.gps_height_m) gps(2) = std::numeric_limits<double>::quiet_NaN();  // no height check then
     last_decision_ = tracker_.UpdateFix(record->world_from_cam, record->covariance, have_gps ? &gps : nullptr);
     ++fix_decisions_[static_cast<int>(last_decision_)];
   }
   if (frame.mag_yaw_deg) tracker_.UpdateMagnetometer(*frame.mag_yaw_deg);
-  if (tracker_.tracking()) {
+  Vec3 llh = Vec3::Zero();
+  // A tracked pose outside the tile's extent has no lat/lon: the tile cannot vouch for it.
+  if (tracker_.tracking() && !geo_transform_.Wgs84FromWorld(tracker_.world_from_cam().position, &llh)) {
+    record->has_pose = false;
+    record->status = PoseStatus::kImplausible;
+    record->source = PoseSource::kNone;
+  } else if (tracker_.tracking()) {
     const bool applied =
         last_had_fix_ && (last_decision_ == FixDecision::kAccepted || last_decision_ == FixDecision::kInitialised);
     const Pose pose = tracker_.world_from_cam();
@@ -396,7 +382,6 @@ void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTi
     record->status = PoseStatus::kOk;
     record->source = applied ? PoseSource::kGlobal : PoseSource::kTracked;
     record->world_from_cam = pose;
-    const Vec3 llh = geodesy_.Wgs84FromWorld(pose.position);
     record->lat_deg = llh.x();
     record->lon_deg = llh.y();
     record->yaw_deg = WrapDeg180(tracker_.yaw_deg());

@@ -33,7 +33,7 @@
 
 #include "common/camera.h"
 #include "common/dataset_io.h"
-#include "common/geodesy.h"
+#include "common/geo_transform.h"
 #include "runtime/budget.h"
 #include "runtime/features.h"
 #include "runtime/matcher.h"
@@ -137,14 +137,14 @@ class FrameOdometry {
 bool FixTiltAgreesWithVertical(const Pose& fix, double fix_yaw_var_deg2, const VerticalEstimate& vertical,
                                double fix_tilt_sigma_rad);
 
-// The filter options from the profile's tracker fields.
-TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& profile);
+// The odometry options from the profile (runtime/profile_bindings.h and
+// the derived settings).
 OdometryOptions OdometryOptionsFromProfile(const RuntimeProfile& profile);
 
 class TrackingStage {
  public:
   TrackingStage(const RuntimeProfile& profile, const CameraInfo& camera, const PinholeCamera& undistorted,
-                const Geodesy& geodesy);
+                const TileGeoTransform& geo_transform);
 
   // Visual odometry of the frame (stage kOdometry). Call before or after
   // Localizer::Solve, once per frame, in input order.
@@ -184,7 +184,7 @@ class TrackingStage {
   bool last_vertical_applied_ = false;
   int tilt_rejections_ = 0;
   int fix_decisions_[4] = {};  // by FixDecision
-  const Geodesy& geodesy_;
+  const TileGeoTransform& geo_transform_;
   FrameOdometry odometry_;
   Tracker tracker_;
   VoIncrement vo_;

@@ -17,11 +17,12 @@
 #include <limits>
 #include <fstream>
 #include <new>
+#include <set>
 #include <sstream>
+#include <variant>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
 #include "builder/tile_writer.h"
 #include "common/dataset_io.h"
@@ -46,6 +47,7 @@ namespace {
 using testing::ScratchDir;
 using testing::TestSeed;
 using testing::WriteText;
+using testing::ReadText;
 
 // ---- the synthetic scene -----------------------------------------------------------
 
@@ -146,6 +148,12 @@ Scene MakeScene(uint64_t seed, int points_per_cutout = 300, int num_cutouts = 7)
   return s;
 }
 
+// PROJ, to make the frames' GPS fixes independently of the tile's transform.
+const Geodesy& TestGeodesy() {
+  static const Geodesy geodesy("EPSG:21781");
+  return geodesy;
+}
+
 // The drone's camera: undistorted, 640 x 360, 80 deg.
 PinholeCamera DroneCamera() { return PinholeCamera::Centred(640, 360, 80); }
 
@@ -227,11 +235,38 @@ std::string WriteSceneTile(const ScratchDir& dir, const Scene& s, const std::str
 
 // ---- profile --------------------------------------------------------------------------
 
-TEST(RuntimeProfile, DefaultYamlEqualsCompiledDefaults) {
-  const std::string path = std::string(MAVLOC_SOURCE_DIR) + "/firmware_cfg/profiles/default.yaml";
-  const RuntimeProfile loaded = RuntimeProfile::Load(path);
+// The files generated from the descriptor table (runtime/profile.h) equal
+// it; on a difference the expected text is written beside the test binary.
+void ExpectFileIsGenerated(const std::string& repo_path, const std::string& expected, const std::string& begin = "",
+                           const std::string& end = "") {
+  const std::string path = std::string(MAVLOC_SOURCE_DIR) + "/" + repo_path;
+  std::string text = ReadText(path);
+  if (!begin.empty()) {
+    const size_t from = text.find(begin), to = text.find(end);
+    ASSERT_NE(from, std::string::npos) << path << " lacks the line " << begin;
+    ASSERT_NE(to, std::string::npos) << path << " lacks the line " << end;
+    text = text.substr(from + begin.size() + 1, to - from - begin.size() - 1);
+  }
+  if (text == expected) return;
+  const std::string out = std::string(MAVLOC_BIN_DIR) + "/expected_" + std::filesystem::path(repo_path).filename().string();
+  WriteText(out, expected);
+  ADD_FAILURE() << repo_path << " differs from runtime/profile.h; the generated text is in " << out;
+}
+
+TEST(RuntimeProfile, DefaultYamlAndReadmeTableAreTheDescriptorTable) {
+  ExpectFileIsGenerated("firmware_cfg/profiles/default.yaml", RuntimeProfile{}.ToYaml());
+  ExpectFileIsGenerated("firmware_cfg/README.md", ProfileMarkdownTable(), "<!-- profile table: generated -->",
+                        "<!-- end of profile table -->");
+  const RuntimeProfile loaded = RuntimeProfile::Load(std::string(MAVLOC_SOURCE_DIR) + "/firmware_cfg/profiles/default.yaml");
   EXPECT_EQ(loaded.ToYaml(), RuntimeProfile{}.ToYaml());
   EXPECT_EQ(RuntimeProfile{}.Check(), "");
+  // Every field is in the table once, with a meaning.
+  std::set<std::string> keys;
+  for (const ProfileField& f : ProfileFields()) {
+    EXPECT_TRUE(keys.insert(f.key).second) << f.key;
+    EXPECT_GT(std::strlen(f.meaning), 10u) << f.key;
+  }
+  EXPECT_EQ(keys.size(), ProfileFields().size());
 }
 
 TEST(RuntimeProfile, RoundTripAndOverrides) {
@@ -254,33 +289,86 @@ TEST(RuntimeProfile, RoundTripAndOverrides) {
   EXPECT_EQ(r.max_keypoints, RuntimeProfile{}.max_keypoints);
 }
 
-TEST(RuntimeProfile, CheckRefusesOutOfRangeFields) {
+// Sets a field to a value (through the table's member pointer); false if
+// the field is not numeric.
+bool SetNumber(const ProfileField& f, RuntimeProfile* p, double v) {
+  return std::visit(
+      [&](auto member) {
+        using T = std::decay_t<decltype(p->*member)>;
+        if constexpr (std::is_same_v<T, double> || std::is_same_v<T, float> || std::is_same_v<T, int>) {
+          p->*member = static_cast<T>(v);
+          return true;
+        } else {
+          return false;
+        }
+      },
+      f.member);
+}
+
+bool IsInteger(const ProfileField& f) { return std::holds_alternative<int RuntimeProfile::*>(f.member); }
+
+// Whether Check() names the field's own range (not a rule between fields).
+bool RangeRefused(const ProfileField& f, const RuntimeProfile& p) {
+  const std::string why = p.Check();
+  return why.rfind(std::string(f.key) + " must be ", 0) == 0 && why.find(", not ") != std::string::npos;
+}
+
+TEST(RuntimeProfile, EveryFieldIsRefusedJustOutsideItsRangeAndAcceptedAtItsBounds) {
+  int checked = 0;
+  for (const ProfileField& f : ProfileFields()) {
+    SCOPED_TRACE(f.key);
+    const ProfileRange& r = f.range;
+    if (r.choices) {
+      RuntimeProfile p;
+      std::visit([&](auto member) {
+        if constexpr (std::is_same_v<std::decay_t<decltype(p.*member)>, std::string>) p.*member = "no-such-choice";
+      }, f.member);
+      EXPECT_TRUE(RangeRefused(f, p)) << p.Check();
+      ++checked;
+      continue;
+    }
+    RuntimeProfile probe;
+    if (!SetNumber(f, &probe, 0)) continue;  // flags and the seed take any value of their type
+    const double step = IsInteger(f) ? 1.0 : 1e-6;
+    for (const bool low : {true, false}) {
+      const double bound = low ? r.lo : r.hi;
+      if (!std::isfinite(bound)) continue;
+      const bool open = low ? r.lo_open : r.hi_open;
+      const double outside = open ? bound : (low ? bound - step * std::max(1.0, std::abs(bound)) : bound + step * std::max(1.0, std::abs(bound)));
+      const double inside = !open ? bound : (low ? bound + step * std::max(1.0, std::abs(bound)) : bound - step * std::max(1.0, std::abs(bound)));
+      RuntimeProfile out, in;
+      SetNumber(f, &out, outside);
+      SetNumber(f, &in, inside);
+      EXPECT_TRUE(RangeRefused(f, out)) << "value " << outside << ": '" << out.Check() << "'";
+      EXPECT_FALSE(RangeRefused(f, in)) << "value " << inside << ": '" << in.Check() << "'";
+      ++checked;
+    }
+    if (!IsInteger(f)) {
+      for (const double bad : {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
+        RuntimeProfile p;
+        SetNumber(f, &p, bad);
+        EXPECT_TRUE(RangeRefused(f, p)) << bad;
+      }
+    }
+  }
+  EXPECT_GT(checked, 60);
+  // The rules between fields name both.
   struct Case {
-    const char* field;
+    const char* text;
     void (*set)(RuntimeProfile&);
   };
   const Case cases[] = {
-      {"budget_ms", [](RuntimeProfile& p) { p.budget_ms = -1; }},
-      {"threads", [](RuntimeProfile& p) { p.threads = 3; }},
-      {"ring_slots", [](RuntimeProfile& p) { p.ring_slots = 1; }},
-      {"max_keypoints", [](RuntimeProfile& p) { p.max_keypoints = 0; }},
-      {"max_candidates", [](RuntimeProfile& p) { p.max_candidates = 0; }},
-      {"global_candidates", [](RuntimeProfile& p) { p.global_candidates = 100; }},
-      {"match_ratio", [](RuntimeProfile& p) { p.match_ratio = 1.5f; }},
-      {"reprojection_threshold_px", [](RuntimeProfile& p) { p.reprojection_threshold_px = 0; }},
-      {"ransac_confidence", [](RuntimeProfile& p) { p.ransac_confidence = 1; }},
-      {"min_inliers", [](RuntimeProfile& p) { p.min_inliers = 3; }},
-      {"pnp_lo_max_points", [](RuntimeProfile& p) { p.pnp_lo_max_points = 5; }},
-      {"monte_carlo_subset_size", [](RuntimeProfile& p) { p.monte_carlo_subset_size = 3; }},
-      {"covariance", [](RuntimeProfile& p) { p.covariance = "bayes"; }},
-      {"max_distance_to_cutout_m", [](RuntimeProfile& p) { p.max_distance_to_cutout_m = 0; }},
-      {"max_height_above_ground_m", [](RuntimeProfile& p) { p.max_height_above_ground_m = -5; }},
+      {"global_candidates must be <= max_candidates", [](RuntimeProfile& p) { p.global_candidates = 100; }},
+      {"pnp_lo_max_points must be 0", [](RuntimeProfile& p) { p.pnp_lo_max_points = 5; }},
+      {"min_inliers must be <= max_matches", [](RuntimeProfile& p) { p.min_inliers = 5000; }},
+      {"monte_carlo_subset_size must be <= min_inliers", [](RuntimeProfile& p) { p.monte_carlo_subset_size = 13; }},
+      {"max_height_above_ground_m must be > min_height_above_ground_m",
+       [](RuntimeProfile& p) { p.max_height_above_ground_m = -5; }},
   };
   for (const Case& c : cases) {
     RuntimeProfile p;
     c.set(p);
-    const std::string why = p.Check();
-    EXPECT_NE(why.find(c.field), std::string::npos) << c.field << ": '" << why << "'";
+    EXPECT_EQ(p.Check().rfind(c.text, 0), 0u) << c.text << ": '" << p.Check() << "'";
   }
 }
 
@@ -300,7 +388,7 @@ TEST(RuntimeProfile, LoadRefusesBadFiles) {
   expect_refused("%YAML:1.0\n---\nthreads: two\n", "threads");
   expect_refused("%YAML:1.0\n---\nthreads: 1.5\n", "threads");
   expect_refused("%YAML:1.0\n---\nmatch_mutual: maybe\n", "match_mutual");
-  expect_refused("%YAML:1.0\n---\nthreads: 7\n", "threads must be 1 or 2");
+  expect_refused("%YAML:1.0\n---\nthreads: 7\n", "threads must be in [1, 2], not 7");
   expect_refused("%YAML:1.0\n---\nbudget_ms: [1, 2\n", "YAML");
   EXPECT_THROW(RuntimeProfile::Load(dir.File("absent.yaml")), InputError);
 }
@@ -493,33 +581,7 @@ TEST(RuntimeFrameSource, AbsentDevicesAndFilesAreRefusedClearly) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("no such V4L2 device"), std::string::npos) << e.what();
   }
-  EXPECT_THROW(VideoFileSource("/nonexistent/video.avi"), InputError);
   EXPECT_THROW(FlightFolderSource("/nonexistent/flight"), InputError);
-}
-
-TEST(RuntimeFrameSource, VideoFileGivesGrayFramesInOrder) {
-  ScratchDir dir("video");
-  const std::string path = dir.File("clip.avi");
-  {
-    cv::VideoWriter writer(path, cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0,
-                           cv::Size(64, 48), true);
-    if (!writer.isOpened()) GTEST_SKIP() << "OpenCV cannot write MJPEG AVI here";
-    for (int i = 0; i < 5; ++i) {
-      cv::Mat bgr(48, 64, CV_8UC3, cv::Scalar(40 * i, 40 * i, 40 * i));
-      writer.write(bgr);
-    }
-  }
-  VideoFileSource source(path);
-  Frame f;
-  for (int i = 0; i < 5; ++i) {
-    ASSERT_EQ(source.Next(&f), FrameRead::kFrame) << i;
-    EXPECT_EQ(f.frame_id, i);
-    EXPECT_NEAR(f.t_s, 0.1 * i, 1e-6);
-    EXPECT_EQ(f.gray.type(), CV_8UC1);
-    EXPECT_EQ(f.gray.cols, 64);
-    EXPECT_NEAR(cv::mean(f.gray)[0], 40 * i, 6);
-  }
-  EXPECT_EQ(source.Next(&f), FrameRead::kEnd);
 }
 
 TEST(RuntimeTile, AnotherSchemaVersionIsRefused) {
@@ -598,7 +660,7 @@ TEST(RuntimeLocalizer, ZeroAllocationsFromMatchingToOutputInSteadyState) {
   auto tile = TileReader::Open(WriteSceneTile(dir, scene));
   const RuntimeProfile profile = TestProfile();
   Localizer localizer(*tile, DroneCameraInfo(), profile);
-  const Geodesy& geo = localizer.geodesy();
+  const Geodesy& geo = TestGeodesy();
   uint64_t rng = seed * 7 + 1;
   constexpr int kFrames = 24;
   std::vector<std::unique_ptr<PreparedFrame>> frames;
@@ -659,7 +721,7 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
     RunResult r;
     for (int i = 0; i < 16; ++i) {
       const Pose truth = DronePose(rng, -30.0 + 4 * i);
-      MakeFrame(scene, truth, i, rng, localizer.geodesy(), &f);
+      MakeFrame(scene, truth, i, rng, TestGeodesy(), &f);
       localizer.Solve(f, &record, &times);
       record.ms = 0;
       r.rows.push_back(FormatPoseRow(record));
@@ -683,7 +745,7 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
   StageTimes times;
   uint64_t rng = seed;
   const Pose first_pose = DronePose(rng, 0);
-  MakeFrame(scene, first_pose, 1, rng, localizer.geodesy(), &f);
+  MakeFrame(scene, first_pose, 1, rng, TestGeodesy(), &f);
   f.bad = true;
   localizer.Solve(f, &record, &times);
   EXPECT_EQ(record.status, PoseStatus::kBadFrame);
@@ -693,12 +755,31 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
   EXPECT_EQ(record.status, PoseStatus::kOverBudget);
   f.deadline = Deadline::Unlimited();
   // A GPS fix 1 km away and no global index in this tile: no candidates.
-  const Vec3 far = localizer.geodesy().Wgs84FromWorld(kOrigin + Vec3(1000, 1000, 0));
+  const Vec3 far = TestGeodesy().Wgs84FromWorld(kOrigin + Vec3(1000, 1000, 0));
   f.gps_lat_deg = far.x();
   f.gps_lon_deg = far.y();
   localizer.Solve(f, &record, &times);
   EXPECT_EQ(record.status, PoseStatus::kNoCandidates);
   EXPECT_FALSE(record.has_pose);
+  // A GPS fix outside the extent of the tile's WGS84 transform is refused
+  // as a prior: no candidates, and the prior says why.
+  const GeoBox& extent = tile->geo_transform().wgs84_extent;
+  for (const Vec3& outside : {Vec3(extent.max.x() + 0.01, 0.5 * (extent.min.y() + extent.max.y()), 450.0),
+                              Vec3(0.5 * (extent.min.x() + extent.max.x()), extent.min.y() - 0.01, 450.0),
+                              Vec3(0.5 * (extent.min.x() + extent.max.x()), 0.5 * (extent.min.y() + extent.max.y()),
+                                   extent.max.z() + 100.0)}) {
+    f.gps_lat_deg = outside.x();
+    f.gps_lon_deg = outside.y();
+    f.gps_height_m = outside.z();
+    localizer.ResetPrior();
+    localizer.Solve(f, &record, &times);
+    EXPECT_EQ(record.status, PoseStatus::kNoCandidates);
+    EXPECT_EQ(localizer.last_info().prior, PriorKind::kGpsOutsideTile);
+    EXPECT_STREQ(PriorKindName(localizer.last_info().prior), "gps_outside_tile");
+    Vec3 world;
+    EXPECT_EQ(GpsFixInWorld(tile->geo_transform(), f, &world), GpsFix::kOutsideTile);
+  }
+  f.gps_height_m.reset();
   // The tracker's pose handed over as the prior (SetPrior, profile
   // tracker_prior): a frame without GPS, which has no candidates without a
   // prior in this tile (no global index), is solved from the ones near it.
@@ -716,7 +797,7 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
   EXPECT_LT((record.world_from_cam.position - (kOrigin + first_pose.position)).norm(), 0.5);
   localizer.ResetPrior();
   // Only outliers: no match.
-  MakeFrame(scene, DronePose(rng, 0), 2, rng, localizer.geodesy(), &f);
+  MakeFrame(scene, DronePose(rng, 0), 2, rng, TestGeodesy(), &f);
   PreparedFrame noise(profile.max_keypoints);
   noise.frame_id = 3;
   noise.gps_lat_deg = f.gps_lat_deg;
@@ -743,7 +824,7 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
   // fall back to all directions, so a wrong compass cannot starve a frame);
   // a heading that agrees: ok.
   localizer.ResetPrior();
-  MakeFrame(scene, DronePose(rng, 10), 4, rng, localizer.geodesy(), &f);
+  MakeFrame(scene, DronePose(rng, 10), 4, rng, TestGeodesy(), &f);
   f.mag_yaw_deg = 180.0;
   localizer.Solve(f, &record, &times);
   EXPECT_EQ(record.status, PoseStatus::kImplausible) << ToString(record.status);
@@ -760,7 +841,7 @@ TEST(RuntimeLocalizer, SameSeedSameOutputAndStatusesSayWhy) {
   Localizer gps_checked(*tile, DroneCameraInfo(), gps_profile);
   const Vec3 fix = record.world_from_cam.position;
   for (const double offset_m : {25.0, 12.0}) {
-    const Vec3 gps = gps_checked.geodesy().Wgs84FromWorld(fix + Vec3(0, offset_m, 0));
+    const Vec3 gps = TestGeodesy().Wgs84FromWorld(fix + Vec3(0, offset_m, 0));
     f.gps_lat_deg = gps.x();
     f.gps_lon_deg = gps.y();
     gps_checked.ResetPrior();

@@ -475,7 +475,7 @@ TEST(TileRefusal, OtherSchemaOrFormatVersionNamesBothVersions) {
   WriteTile(dir.File("good.mavdb"), RandomContent(3));
   const std::string bytes = ReadBytes(dir.File("good.mavdb"));
   const std::string f = dir.File("v.mavdb");
-  for (uint32_t version : {kTileSchemaVersion + 1, uint32_t{0}, uint32_t{1000}}) {
+  for (uint32_t version : {kTileSchemaVersion - 1, kTileSchemaVersion + 1, uint32_t{0}, uint32_t{1000}}) {
     std::string b = bytes;
     TileHeader h;
     std::memcpy(&h, b.data(), sizeof h);

@@ -4,10 +4,12 @@ file(GLOB MAVLOC_TOOLS_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.c
 list(FILTER MAVLOC_TOOLS_SOURCES EXCLUDE REGEX "_main\\.cpp$")
 if(MAVLOC_TOOLS_SOURCES)
   add_library(mavloc_tools STATIC ${MAVLOC_TOOLS_SOURCES})
-  target_link_libraries(mavloc_tools PUBLIC mavloc_builder mavloc_runtime mavloc_common)
+  target_link_libraries(mavloc_tools PUBLIC mavloc_builder mavloc_runtime mavloc_geodesy mavloc_common
+    opencv_calib3d opencv_features2d opencv_flann opencv_imgcodecs)
 else()
   add_library(mavloc_tools INTERFACE)
-  target_link_libraries(mavloc_tools INTERFACE mavloc_builder mavloc_runtime mavloc_common)
+  target_link_libraries(mavloc_tools INTERFACE mavloc_builder mavloc_runtime mavloc_geodesy mavloc_common
+    opencv_calib3d opencv_features2d opencv_flann opencv_imgcodecs)
 endif()
 mavloc_add_programs(tools mavloc_tools)
 

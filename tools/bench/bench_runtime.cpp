@@ -135,7 +135,7 @@ int RunRuntime(const Args& args) {
       // As mavloc-localize: visual odometry + tracker when the profile says so.
       std::unique_ptr<TrackingStage> tracking;
       if (p.tracking)
-        tracking = std::make_unique<TrackingStage>(p, camera, localizer.undistorted(), localizer.geodesy());
+        tracking = std::make_unique<TrackingStage>(p, camera, localizer.undistorted(), localizer.geo_transform());
       const double cpu0 = ProcessCpuSeconds();
       const PipelineStats stats =
           RunPipeline(source, front, localizer, sink, p, po, &run.counters, tracking.get());
@@ -182,7 +182,7 @@ int RunRuntime(const Args& args) {
     Localizer::PrepareRecord(&record);
     StageTimes times;
     std::unique_ptr<TrackingStage> tracking;
-    if (p.tracking) tracking = std::make_unique<TrackingStage>(p, camera, localizer.undistorted(), localizer.geodesy());
+    if (p.tracking) tracking = std::make_unique<TrackingStage>(p, camera, localizer.undistorted(), localizer.geo_transform());
     // Pass 0 warms up; pass 1 is counted, solver and tracking apart. The
     // tracker sees the jump from the last frame back to the first (it
     // re-initialises, a path the flight exercises too).

@@ -74,7 +74,7 @@ endfunction()
 # the OpenCV modules the runtime still links until its own decoder and
 # feature extractor replace them; remove a name once it is gone.
 set(mavloc_runtime_pending "features2d|imgcodecs")
-set(MAVLOC_RUNTIME_MAX_LIBRARIES 0 CACHE STRING "Most shared libraries mavloc-localize may load (0: not checked)")
+set(MAVLOC_RUNTIME_MAX_LIBRARIES 40)  # most shared libraries mavloc-localize may load (ldd)
 set(mavloc_runtime_check
   ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:mavloc-localize> -DMAX_LIBRARIES=${MAVLOC_RUNTIME_MAX_LIBRARIES}
   -DPENDING=${mavloc_runtime_pending} -P ${CMAKE_SOURCE_DIR}/cmake/check_runtime_libraries.cmake)

@@ -10,8 +10,8 @@
 //   frame: every frame gets a row). A live frame's deadline starts when the
 //   source delivers it, so a frame that waited in the ring past its deadline
 //   is over_budget at once and costs the solver nothing: a late frame never
-//   delays the next one by more than the check. A recorded source (flight
-//   folder, video file) is read ahead faster than a camera would deliver:
+//   delays the next one by more than the check. A recorded source (a flight
+//   folder) is read ahead faster than a camera would deliver:
 //   its frames do not count the time they waited in the ring (as if
 //   captured just in time), else a slow solver would turn whole flights
 //   over_budget.

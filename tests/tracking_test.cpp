@@ -17,6 +17,7 @@
 
 #include "common/random.h"
 #include "common/rotation.h"
+#include "common/geo_transform_fit.h"
 #include "common/geodesy.h"
 #include "runtime/features.h"
 #include "runtime/localizer.h"
@@ -1611,11 +1612,14 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   camera.camera = FeatureWorldCamera();
   RuntimeProfile profile;
   const Geodesy geodesy("EPSG:21781");
-  TrackingStage stage(profile, camera, camera.camera, geodesy);
+  const Vec3 origin(683000, 247000, 400);
+  // The tile's WGS84 transform around the flight (as the tile writer fits it).
+  const TileGeoTransform geo = FitTileGeoTransform(
+      geodesy, GeoBox{origin - Vec3(1000, 1000, 500), origin + Vec3(1000, 1000, 1500)}, origin.z());
+  TrackingStage stage(profile, camera, camera.camera, geo);
   PreparedFrame frame(profile.max_keypoints);
   PoseRecord record;
   Localizer::PrepareRecord(&record);
-  const Vec3 origin(683000, 247000, 400);
   int first_tracked = -1, tracked = 0, global = 0, rejected = 0;
   double worst_m = 0;
   for (int k = 0; k < 24; ++k) {

@@ -1,6 +1,6 @@
 # mavloc: offline tile builder + embedded-style runtime localizer.
 # One library per top-level folder; the link lists below are the architecture
-# (DESIGN.md): runtime never links builder, Embree, OpenImageIO or OpenEXR.
+# (docs/design.md#layout): runtime never links builder, Embree, OpenImageIO or OpenEXR.
 cmake_minimum_required(VERSION 3.22)
 project(mavloc VERSION 0.1.0 LANGUAGES CXX)
 
@@ -39,7 +39,7 @@ if(MAVLOC_NATIVE)
   add_compile_options(-march=native)
 endif()
 
-# ---- dependencies (facts in DESIGN.md) -------------------------------------
+# ---- dependencies (facts in docs/design.md#dependencies) -------------------------------------
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc features2d calib3d flann imgcodecs videoio)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PROJ 9 REQUIRED CONFIG)
@@ -106,6 +106,6 @@ endfunction()
 mavloc_collect_links(mavloc_runtime runtime_links)
 foreach(l IN LISTS runtime_links)
   if(l MATCHES "embree|OpenImageIO|OpenEXR|Imath|mavloc_builder")
-    message(FATAL_ERROR "mavloc_runtime links ${l}: the runtime must not depend on builder, Embree, OpenImageIO or OpenEXR (DESIGN.md)")
+    message(FATAL_ERROR "mavloc_runtime links ${l}: the runtime must not depend on builder, Embree, OpenImageIO or OpenEXR (docs/design.md#layout)")
   endif()
 endforeach()

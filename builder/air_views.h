@@ -1,4 +1,4 @@
-// Geometry-based air views (DESIGN.md, "the heavy work is offline"): the
+// Geometry-based air views (docs/design.md#the-heavy-work-is-offline): the
 // panorama re-projected, through the cadastral model, into virtual cameras
 // placed where drones fly, 5-15 m above the street and about 10 m from the
 // facade they look at, with the drone camera's field of view.
@@ -40,11 +40,11 @@ struct AirViewOptions {
   std::vector<double> yaws_deg = {0, 60, 90, 120, 180, 240, 270, 300};
   // Heights above the panorama centre (the car camera is about 2.5 m above
   // the road, so 3.5, 8.5 and 12.5 m are drones at about 6, 11 and 15 m).
-  // Session 10: 12.5 added. 10% of the flights' frames are more than 11 m
-  // above the car camera (small's frames 40-75 at 11-12 m, 3 m above the
-  // highest view, got no fix at all); small 79.0 -> 83.5% at (0.5 m,
-  // 5 deg). A second, closer standoff (5 m) for the side views did not
-  // help (76.0%): those frames were too high, not too close.
+  // 10% of the flights' frames are more than 11 m above the car camera:
+  // without 12.5 small's frames 40-75 (11-12 m) get no fix and small has
+  // 79.0% at (0.5 m, 5 deg) against 83.5%. A second, closer standoff (5 m)
+  // for the side views instead gives 76.0%: those frames are too high, not
+  // too close.
   std::vector<double> heights_m = {3.5, 8.5, 12.5};
   double pitch_deg = -6;          // drones look level or slightly down
   double hfov_deg = 60;           // the AR.Drone front camera's (fx 558 at 640 px)

@@ -1,5 +1,5 @@
 // mavloc-build DATASET --out TILE.mavdb [--work DIR] [options]
-// Builds one tile database from a dataset (DATASET.md); see builder/pipeline.h
+// Builds one tile database from a dataset (docs/dataset.md); see builder/pipeline.h
 // for the stages and the work-directory cache, docs/builder.md for the choices.
 #include <cstdio>
 #include <cstdlib>

@@ -3,7 +3,7 @@
 // builder/raycaster.h, re-centred on a double origin).
 //
 // Channels: E, N, U of the hit point as float32 RELATIVE to the tile origin
-// (DESIGN.md: no float32 holds an absolute coordinate; float32 spacing at
+// (docs/design.md#world-coordinates: no float32 holds an absolute coordinate; float32 spacing at
 // 1 km from the origin is 0.06 mm), and depth = the z of the point in the
 // cutout's camera frame (metres along the optical axis, not the range). A
 // pixel whose ray hits nothing within max_range_m (sky, or past the model's

@@ -1,4 +1,4 @@
-// Perspective cutouts of an equirectangular panorama (DATASET.md section 1:
+// Perspective cutouts of an equirectangular panorama (docs/dataset.md#frames-and-conventions:
 // relative yaw a, pitch b, hfov, W x H; R_world_from_cam =
 // R_world_from_pano * Rz(-a) * Rx(b) * R_body_from_cam).
 //

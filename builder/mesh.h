@@ -1,7 +1,7 @@
 // A triangle mesh in world coordinates (doubles: E ~ 683000 m does not fit a
-// float, DESIGN.md) with a material id and an object id per triangle, and the
-// Wavefront OBJ reader/writer used for model/cadastral.obj and
-// model/terrain.obj (DATASET.md section 2).
+// float, docs/design.md#world-coordinates) with a material id and an object
+// id per triangle, and the Wavefront OBJ reader/writer used for
+// model/cadastral.obj and model/terrain.obj (docs/dataset.md#dataset-layout).
 #pragma once
 
 #include <array>
@@ -46,7 +46,7 @@ std::vector<std::array<int, 3>> TriangulatePolygon(const std::vector<Vec3>& poly
 Mesh ReadObj(const std::string& path);
 Mesh ParseObj(const std::string& text, const std::string& name_for_errors);
 
-// Writes vertices with `decimals` decimals (>= 3, DATASET.md), one `o` group
+// Writes vertices with `decimals` decimals (>= 3, docs/dataset.md#dataset-layout), one `o` group
 // per object id (in first-appearance order) and triangle faces. Atomic.
 void WriteObj(const std::string& path, const Mesh& mesh, int decimals = 3, const std::string& header_comment = "");
 

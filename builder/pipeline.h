@@ -1,4 +1,4 @@
-// The builder pipeline behind mavloc-build: dataset (DATASET.md) -> tile
+// The builder pipeline behind mavloc-build: dataset (docs/dataset.md) -> tile
 // database (.mavdb). Stages, in order:
 //
 //   model      load cadastral.obj (+ terrain.obj), choose the tile origin

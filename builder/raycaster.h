@@ -3,9 +3,9 @@
 // synthetic world's renderer).
 //
 // Precision: Embree stores float32 vertices, and float32 cannot hold E ~ 683000
-// to better than 6 cm (DESIGN.md), so the mesh is re-centred on a double local
-// origin; rays are given and hits returned in world coordinates (doubles), the
-// subtraction happens here in double.
+// to better than 6 cm (docs/design.md#world-coordinates), so the mesh is
+// re-centred on a double local origin; rays are given and hits returned in
+// world coordinates (doubles), the subtraction happens here in double.
 //
 // Thread safety: after construction every const method may be called from any
 // number of threads at once (Embree's committed scenes are read-only).

@@ -1,5 +1,5 @@
 // Stitching: one equirectangular image per panorama from the provider's tiles
-// (DATASET.md section 2), or the already stitched <pano_id>.jpg.
+// (docs/dataset.md#dataset-layout), or the already stitched <pano_id>.jpg.
 //
 // Tiles at zoom z: the panorama is W = 416 * 2^z by H = W / 2 pixels, cut
 // into ceil(W/512) x ceil(H/512) tiles of exactly 512 x 512 pixels named
@@ -27,7 +27,7 @@ cv::Size PanoramaSizeAtZoom(int zoom);
 cv::Size TileGridAtZoom(int zoom);
 
 // The source files of a panorama: its tiles (row-major) or the single
-// stitched image; paths are dataset_dir joined with the DATASET.md layout.
+// stitched image; paths are dataset_dir joined with the layout of docs/dataset.md#dataset-layout.
 // Locating touches no file content; StitchPanorama does the checks.
 struct PanoramaSource {
   std::string pano_id;

@@ -10,7 +10,7 @@ target_link_libraries(mavloc_common
 # Debian's proj-data ships CHENYX06a.gsb / CHENYX06_etrs.gsb while PROJ 9
 # looks for CHENyx06a.gsb / CHENyx06_ETRS.gsb (or the ch_swisstopo_*.tif
 # versions); without them LV03 <-> LV95 silently becomes a pure shift
-# (DESIGN.md "Geodesy"). We link them, under the expected names, into a
+# (docs/design.md#geodesy). We link them, under the expected names, into a
 # directory of the build tree that Geodesy puts first on PROJ's search path
 # (overridable at run time by MAVLOC_PROJ_DIR). Nothing is written outside the
 # build tree. MAVLOC_PROJ_GRID_SOURCE_DIR names where to find them if the

@@ -35,21 +35,18 @@ struct AbsolutePoseOptions {
   RansacOptions ransac;                    // ransac.max_error is overwritten by the px threshold
   int lo_refine_iterations = 5;            // LM iterations inside the local optimisation
   // Local optimisation (and RANSAC's polish) on at most this many inliers,
-  // an evenly strided subset; the final refit always uses all. 0: all.
-  // Session 10: the solver table's 2000 points / 0% outliers 5.2 -> 1.9 ms
-  // (30 trials; 128: 1.7, 512: 2.4) at the same median error, since the
-  // final refit over every inlier decides the accuracy. The runtime's fixes
-  // have up to ~540 inliers: 256 leaves its recall as it was, 128 moved
-  // zurich flight_00's poses by millimetres and a tracked drift (frames
-  // 108-120) across 0.5 m (93.1 -> 89.2%).
+  // an evenly strided subset; the final refit always uses all, so it decides
+  // the accuracy. 0: all. 256 (the runtime's fixes have up to ~540 inliers):
+  // the solver table's 2000 points / 0% outliers 1.9 ms against 5.2 ms for
+  // all at the same median error; 128 moved a tracked drift of zurich
+  // flight_00 across 0.5 m.
   int lo_max_points = 256;
   int final_refine_iterations = 10;        // LM iterations on the final inliers
   // RANSAC's final polish (RansacOptions::final_polish_rounds) for the
-  // pose: refit on the refitted model's inliers while it helps. Session 7:
-  // zurich's six flights 82.2 -> 85.4% at (0.5 m, 5 deg), gross 0.27% as
-  // before (1 round before; docs/status.md). The five-point VO keeps 1:
-  // polishing it as well changed its planar-twin choices and the tracker
-  // diverged in flight_04.
+  // pose: refit on the refitted model's inliers while it helps. 4 against 1:
+  // zurich's six flights +3 points at (0.5 m, 5 deg), same gross rate. The
+  // five-point VO keeps 1: polishing it changes its planar-twin choices and
+  // the tracker diverges in zurich flight_04.
   int polish_rounds = 4;
   // The final refit's points, from the noise: a fixed threshold near the
   // noise (2 px for 1 px noise keeps 86% of the inliers) cuts off exactly
@@ -59,9 +56,9 @@ struct AbsolutePoseOptions {
   // within max(threshold, final_inlier_sigmas * sigma) (3.5: 99.8% of 2D
   // Gaussian residuals), then selects again around the refitted pose and
   // refits, final_refit_rounds more times. 0: the RANSAC inliers, refit
-  // once. Session 9: the solver table's 100 points / 80% outliers 1.46 ->
-  // 1.01x USAC's position error; zurich's six flights +2 points at
-  // (0.5 m, 5 deg) (docs/status.md).
+  // once. 3.5 against 0: the solver table's 100 points / 80% outliers 1.01x
+  // USAC's position error against 1.46x; zurich's six flights +2 points at
+  // (0.5 m, 5 deg).
   double final_inlier_sigmas = 3.5;
   int final_refit_rounds = 3;
   // Pixel noise for the analytic covariance; <= 0: estimated from residuals.

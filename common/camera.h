@@ -1,6 +1,6 @@
-// Camera models of DATASET.md: the pinhole with OpenCV radial-tangential
-// distortion (k1 k2 p1 p2 k3), the equirectangular panorama, and the
-// perspective cutout of a panorama.
+// Camera models of docs/dataset.md#frames-and-conventions: the pinhole with
+// OpenCV radial-tangential distortion (k1 k2 p1 p2 k3), the equirectangular
+// panorama, and the perspective cutout of a panorama.
 #pragma once
 
 #include <array>

@@ -54,7 +54,7 @@ CsvTable CsvTable::Parse(const std::string& text, const std::string& name) {
     if (line.find_first_not_of(" \t") == std::string::npos) continue;  // blank line
     if (line.find('"') != std::string::npos)
       throw InputError(name, line_no, static_cast<int>(line.find('"')) + 1,
-                       "quotes are not allowed (DATASET.md: no quoting)");
+                       "quotes are not allowed (docs/dataset.md: no quoting)");
     std::vector<std::string> fields = SplitFields(line);
     if (!have_header) {
       std::unordered_set<std::string> seen;

@@ -1,4 +1,4 @@
-// A strict reader for the CSV tables of DATASET.md (header row, comma
+// A strict reader for the CSV tables of docs/dataset.md (header row, comma
 // separated, '.' decimal point, no quoting). Every malformed input gets one
 // InputError naming file, line, column and the problem.
 #pragma once

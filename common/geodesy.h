@@ -1,11 +1,11 @@
-// Geodesy: WGS84 <-> the Swiss world CRSs of DATASET.md (LV03 EPSG:21781,
-// LV95 EPSG:2056), LV03 <-> LV95 through the official CHENyx06 grid, and
-// WGS84 <-> ECEF / local East-North-Up frames.
+// Geodesy: WGS84 <-> the Swiss world CRSs (LV03 EPSG:21781, LV95 EPSG:2056;
+// docs/dataset.md#frames-and-conventions), LV03 <-> LV95 through the official
+// CHENyx06 grid, and WGS84 <-> ECEF / local East-North-Up frames.
 //
 // Projected conversions go through PROJ (9.1); ECEF and ENU through
 // GeographicLib (2.1), which has no oblique Mercator. See docs/geodesy.md.
 //
-// How a PROJ operation is chosen (the traps of DESIGN.md "Geodesy"): every
+// How a PROJ operation is chosen (the traps of docs/design.md#geodesy): every
 // CrsTransform lists PROJ's candidate operations once, drops any "Ballpark"
 // one (a ballpark vertical or datum step is tens to hundreds of metres off)
 // and any whose grid is missing, and keeps the best remaining one for every
@@ -33,7 +33,7 @@
 
 namespace mavloc {
 
-// The CRSs of DATASET.md by their EPSG codes.
+// The CRSs of docs/dataset.md by their EPSG codes.
 inline constexpr const char* kCrsWgs84 = "EPSG:4326";  // lat_deg, lon_deg (+ height_m passed through)
 inline constexpr const char* kCrsLv03 = "EPSG:21781";  // CH1903 / LV03: E, N
 inline constexpr const char* kCrsLv95 = "EPSG:2056";   // CH1903+ / LV95: E, N

@@ -1,5 +1,5 @@
 // Uncertainty of a camera fix as the 4x4 covariance of (E, N, U, yaw), the
-// quantity poses.csv reports (DATASET.md section 3): metres and degrees.
+// quantity poses.csv reports (docs/dataset.md#poses): metres and degrees.
 //
 // Two estimates:
 //  - Analytic: the 6x6 Gauss-Newton covariance of the refinement (see
@@ -35,7 +35,7 @@
 
 namespace mavloc {
 
-// Yaw of the body (DATASET.md: clockwise from grid North), degrees in
+// Yaw of the body (docs/dataset.md#frames-and-conventions: clockwise from grid North), degrees in
 // (-180, 180], from the camera rotation and the camera mounting.
 double BodyYawDeg(const Mat3& world_from_cam, const Mat3& body_from_cam = BodyFromCamDefault());
 

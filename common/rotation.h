@@ -1,4 +1,4 @@
-// Rotations and poses in the conventions of DATASET.md section 1.
+// Rotations and poses in the conventions of docs/dataset.md#frames-and-conventions.
 //
 // World frame: E, N, U. Body frame: x right, y forward, z up.
 // Orientation: yaw clockwise from grid North, pitch > 0 nose up, roll > 0
@@ -48,7 +48,7 @@ Mat3 WorldFromBodyFromCam(const Mat3& world_from_cam);
 
 // Wraps an angle in degrees into (-180, 180].
 double WrapDeg180(double deg);
-// Angle of the rotation a^-1 b, in degrees (the DATASET.md rotation error).
+// Angle of the rotation a^-1 b, in degrees (the rotation error of docs/dataset.md#metrics).
 double RotationAngleDeg(const Mat3& a, const Mat3& b);
 
 // A camera (or body) pose: rotation world_from_cam and the camera centre in

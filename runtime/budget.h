@@ -1,7 +1,7 @@
 // Time budget of the runtime: per-frame deadlines that every stage checks
 // (and then ends with its best so far), and per-stage timing counters whose
 // samples live in rings preallocated at start-up, summarised at the end of a
-// run as median and 99th percentile (DESIGN.md "Time budget", STYLE.md 12).
+// run as median and 99th percentile (docs/design.md#time-budget).
 #pragma once
 
 #include <array>

@@ -1,4 +1,4 @@
-// Where camera frames come from: a flight folder of DATASET.md
+// Where camera frames come from: a flight folder of docs/dataset.md#dataset-layout
 // (frames.csv + images/), a video file (cv::VideoCapture), or a V4L2 camera
 // (libv4l2, memory-mapped streaming). Every source hands out 8-bit gray
 // frames with their metadata; a frame that cannot be read becomes a
@@ -6,7 +6,7 @@
 //
 // Sources are used by one thread only (the capture thread of
 // runtime/pipeline.h). Decoding allocates (OpenCV codecs): capture is outside
-// the zero-allocation set of DESIGN.md, which starts at matching.
+// the zero-allocation set of docs/design.md#hot-loop, which starts at matching.
 #pragma once
 
 #include <memory>
@@ -55,7 +55,7 @@ class FrameSource {
   virtual bool live() const { return false; }
 };
 
-// DATASET.md flight folder: frames.csv (required) + images/ + camera.yaml
+// docs/dataset.md flight folder: frames.csv (required) + images/ + camera.yaml
 // (optional here: --camera can replace it). Throws InputError at
 // construction if frames.csv or camera.yaml is malformed (the run refuses to
 // start); a missing, unreadable, truncated or corrupt image is a kBadFrame.

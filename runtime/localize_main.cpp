@@ -1,5 +1,5 @@
 // mavloc-localize: maps a tile, turns camera frames into global poses with
-// uncertainty under a time budget, writes poses.csv (DATASET.md section 3)
+// uncertainty under a time budget, writes poses.csv (docs/dataset.md#poses)
 // and prints the per-stage timing table at the end. See docs/runtime.md.
 #include <cstdio>
 #include <cstdlib>
@@ -22,7 +22,7 @@ constexpr const char* kUsage =
     "                       --out poses.csv [--camera camera.yaml] [--profile FILE]\n"
     "                       [--deterministic] [--threads 1|2] [--budget-ms MS] [--seed N]\n"
     "                       [--max-frames N] [--verbose]\n"
-    "  --flight DIR     DATASET.md flight folder (frames.csv, images/, camera.yaml)\n"
+    "  --flight DIR     flight folder of docs/dataset.md (frames.csv, images/, camera.yaml)\n"
     "  --video FILE     a video file (needs --camera)\n"
     "  --v4l2 DEV       a V4L2 camera, memory-mapped streaming (needs --camera)\n"
     "  --camera FILE    camera.yaml; overrides the flight folder's\n"

@@ -1,4 +1,4 @@
-// Streaming writer of poses.csv (DATASET.md section 3): one row per input
+// Streaming writer of poses.csv (docs/dataset.md#poses): one row per input
 // frame, in input order, written as the frames are solved.
 //
 // Crash safety: rows go to "<path>.tmp-<pid>" and are flushed to the kernel

@@ -469,9 +469,9 @@ FixDecision Tracker::UpdateFix(const Pose& pose, const Mat4& cov_deg, const Vec3
     ApplyModelFloor();
     // Pitch and roll: the fix's and the VO-propagated ones averaged by
     // their variances (the fix's yaw variance as proxy for its tilt's).
-    // Until session 6 the fix's simply replaced them, and one weak fix
-    // (59 inliers, 4 deg yaw sigma, 13 deg pitch error) set a wrong tilt
-    // that the VO then carried for 24 frames.
+    // Taking the fix's alone lets one weak fix (59 inliers, 4 deg yaw
+    // sigma, 13 deg pitch error) set a wrong tilt that VO carries for 24
+    // frames.
     const double w = tilt_var_ / std::max(tilt_var_ + R(3, 3), 1e-18);
     pitch_deg_ += w * WrapDeg180(ypr.pitch_deg - pitch_deg_);
     roll_deg_ += w * WrapDeg180(ypr.roll_deg - roll_deg_);

@@ -23,8 +23,8 @@
 // Pitch and roll are not in the state (the paper takes them from the IMU;
 // frames.csv has none): they are propagated by the VO rotation and, at each
 // accepted fix, averaged with the fix's by their variances (the fix's yaw
-// variance as proxy for its tilt's; since session 6, before which the fix's
-// replaced them). Their error tilts every VO step the same way, so the
+// variance as proxy for its tilt's; replacing them by the fix's lets one weak
+// fix set a wrong tilt that VO carries on). Their error tilts every VO step the same way, so the
 // height drifts in proportion to the horizontal distance flown since that
 // fix: the filter adds that (coherent) growth to the height variance, with
 // the tilt variance plus the VO rotation noise since.
@@ -43,15 +43,14 @@
 // track. A fix that starts or re-starts a track must also lie inside the GPS
 // gate when the frame has a GPS fix (gps_sigma_m per horizontal axis): a lost
 // track is where a confident wrong fix does most harm.
-// Session 5 (docs/tracking.md): after every update the position and yaw
-// variances are floored at the tile's model error (consecutive fixes share
-// it, so averaging them cannot beat it); a VO step's yaw variance grows with
-// its turn; agreeing magnetometer readings outside the gate reset a wrong
-// yaw; and a fix that fits the prediction made without its frame's VO step
-// undoes that step instead of being rejected.
-// Session 6: a fix whose height disagrees with the GPS height's recent
-// offset (GpsHeightCheck) is rejected before the gate and cannot end a
-// track or start one; the tilt variance grows with a VO step's turn.
+// After every update the position and yaw variances are floored at the
+// tile's model error (consecutive fixes share it, so averaging them cannot
+// beat it); a VO step's yaw and tilt variances grow with its turn; agreeing
+// magnetometer readings outside the gate reset a wrong yaw; a fix that fits
+// the prediction made without its frame's VO step undoes that step instead
+// of being rejected; and a fix whose height disagrees with the GPS height's
+// recent offset (GpsHeightCheck) is rejected before the gate and cannot end
+// a track or start one (docs/tracking.md).
 //
 // Fixed-size Eigen only: no heap allocation at all.
 #pragma once
@@ -130,9 +129,9 @@ struct TrackerOptions {
   // one storey off in height and right otherwise is diluted over four dof
   // (a single component up to 4.03 sigma passes 16.25), so the height
   // innovation is also gated alone (1 dof; 9.0: 3 sigma), in the undo path
-  // too. 0: off. Session 9: small frame 58 and zurich flight_03 frame 134
-  // were 3.4 and 2.8 m low at 3.4 sigma of height and entered through the
-  // undo path; 14 and 16 frames followed them.
+  // too. 0: off. Without it small frame 58 and zurich flight_03 frame 134
+  // (3.4 and 2.8 m low, 3.4 sigma of height) enter through the undo path and
+  // 14 and 16 wrong frames follow them.
   double height_gate_chi2 = 9.0;
   // A VO step whose horizontal direction turns more than max_step_turn_deg
   // from the last step's, both faster than step_turn_min_speed_m_per_s, is
@@ -238,7 +237,7 @@ class Tracker {
   // (or without it, if its step turns back: max_step_turn_deg).
   void Predict(double t_s, const VoIncrement& vo);
   // A global fix at the current time (call after Predict of its frame).
-  // enu_yaw_covariance in m^2, m*deg, deg^2 (DATASET.md poses.csv).
+  // enu_yaw_covariance in m^2, m*deg, deg^2 (docs/dataset.md#poses).
   // gps_enu (nullable): the frame's GPS fix in world coordinates, for the
   // start gate (E, N) and the GPS height check (U). A fix failing the
   // height check is rejected without counting toward a rejected streak.

@@ -617,7 +617,7 @@ TEST(Pipeline, TileLoadsWithTheExpectedCounts) {
       EXPECT_EQ(cut.yaw_deg == 90 ? -90 : 90, std::lround(rel_yaw)) << cut.id;  // clockwise yaw
       continue;
     }
-    // Cutout poses follow DATASET.md from the panorama pose.
+    // Cutout poses follow docs/dataset.md#frames-and-conventions from the panorama pose.
     CutoutSpec s;
     s.yaw_deg = cut.yaw_deg;
     s.pitch_deg = cut.pitch_deg;

@@ -1,5 +1,6 @@
-// Round trips of every convention of DATASET.md section 1: rotations,
-// quaternions, pinhole (plain and distorted), equirectangular, cutouts.
+// Round trips of every convention of docs/dataset.md#frames-and-conventions:
+// rotations, quaternions, pinhole (plain and distorted), equirectangular,
+// cutouts.
 #include <gtest/gtest.h>
 
 #include <random>
@@ -14,11 +15,12 @@
 namespace mavloc {
 namespace {
 
-// The strong AR.Drone 2.0 lens (DESIGN.md), as the synthetic world uses it.
+// The strong AR.Drone 2.0 lens of docs/design.md#numbers-from-the-seed, as the
+// synthetic world uses it.
 PinholeCamera ArDroneFront() { return synth::ArDroneCamera(); }
 
 TEST(Rotation, NorthTurnsIntoHeading) {
-  // DATASET.md: Rz(-yaw) turns North (0,1,0) into (sin yaw, cos yaw, 0).
+  // docs/dataset.md: Rz(-yaw) turns North (0,1,0) into (sin yaw, cos yaw, 0).
   for (double yaw : {0.0, 30.0, 90.0, -45.0, 179.0}) {
     const Vec3 f = WorldFromBody({yaw, 0, 0}) * Vec3(0, 1, 0);
     EXPECT_NEAR(f.x(), std::sin(DegToRad(yaw)), 1e-12);

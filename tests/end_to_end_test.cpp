@@ -93,20 +93,16 @@ TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
   const FlightMetrics m = LocalizeAndScore(world, "tracking: 0\n", "global_fixes_gps_prior");
   EXPECT_EQ(m.missing_rows, 0);
   EXPECT_EQ(m.rows, m.frames);
-  // Today's level (see the header), a guard against regressions: at least
-  // 17 of the 30 frames within (0.5 m, 5 deg) (recall[1]) and 19 within
-  // (5 m, 10 deg) (recall[3]), at most 2 gross errors. Measured with the
-  // session-4 features (CLAHE 40, local normalisation, presmoothing, upright
-  // ORB): 21 and 23 of 30 (70.0%, 76.7%), 24 ok, 1 gross error (4.2%);
-  // session 3 (CLAHE 2, upright): 11 and 11, 13 ok, gross 15%; plain ORB
-  // (sessions 1-2): 4 and 4, 6 ok, gross 33%.
+  // A guard against regressions below the level the default features reach
+  // (see the header): at least 17 of the 30 frames within (0.5 m, 5 deg)
+  // (recall[1]) and 19 within (5 m, 10 deg) (recall[3]), at most 2 gross
+  // errors.
   EXPECT_GE(m.recall[1], 17.0 / 30 - 1e-9);
   EXPECT_GE(m.recall[3], 19.0 / 30 - 1e-9);
   EXPECT_GE(m.ok, 19);
   EXPECT_LE(m.gross_error_rate * m.ok, 2.0 + 1e-9);
-  // With the tile's model error in the covariance (profile
-  // model_position_sigma_m): measured 87.5% of the ok fixes inside their 95%
-  // ellipsoid (without it, on the session-3 tile: 23%).
+  // Consistent only with the tile's model error in the covariance (profile
+  // model_position_sigma_m): the PnP covariance alone cannot contain it.
   EXPECT_GE(m.covariance_consistency, 0.7);
 }
 
@@ -114,10 +110,9 @@ TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
 // frame after the first pose has one, the fused path is within the issue's
 // accuracy (position RMSE <= 1 m, worst <= 3 m, yaw RMSE <= 2 deg), and no
 // fused position is inside a building's footprint where the drone is not.
-// Measured (session 5): 28 of 30 frames (the first two before any fix),
-// RMSE 0.27 m, worst 0.66 m, yaw RMSE 1.5 deg, no gross error, 89% inside
-// their 95% region (the 90% is asserted on zurich, not here: 28
-// frames move it by 3.6 points each).
+// The first two frames come before any fix. The 90% covariance
+// consistency is asserted on zurich, not here: 28 frames move it by 3.6
+// points each.
 TEST(EndToEnd, TinyTrackingGivesEveryFrameAPose) {
   const World& world = TinyWorld();
   std::vector<PoseRecord> rows;

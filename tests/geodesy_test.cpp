@@ -1,4 +1,4 @@
-// Geodesy: pinned figures of DESIGN.md "Geodesy", seeded round trips over
+// Geodesy: pinned figures of docs/design.md#geodesy, seeded round trips over
 // Switzerland, the CHENyx06 grid really used, Ballpark and unknown CRSs
 // refused, ECEF/ENU, and the mavloc-geo program.
 #include <gtest/gtest.h>
@@ -54,11 +54,11 @@ std::string ErrorOf(F&& f) {
   return "";
 }
 
-// ---- pinned figures (DESIGN.md) ------------------------------------------
+// ---- pinned figures (docs/design.md#geodesy) --------------------------------
 
 TEST(Geodesy, SwisstopoExampleToLv03) {
   // swisstopo's documented point, with its ellipsoidal height 650.60 m:
-  // PROJ gives LV03 700000.01, 100000.02 (DESIGN.md).
+  // PROJ gives LV03 700000.01, 100000.02 (docs/design.md#geodesy).
   const Geodesy lv03(kCrsLv03);
   const Vec3 p = lv03.WorldFromWgs84(Dms(46, 2, 38.87), Dms(8, 43, 49.79), 650.60);
   EXPECT_NEAR(p.x(), 700000.01, kCm);
@@ -223,7 +223,7 @@ TEST(Geodesy, RefusesUnsupportedCrs) {
 
 TEST(Geodesy, RefusesBallparkOperations) {
   // A compound CRS with LN02 heights from 3D WGS84: PROJ's only usable
-  // candidates here are "Ballpark" (~160 m off in height, DESIGN.md).
+  // candidates here are "Ballpark" (~160 m off in height, docs/design.md#geodesy).
   const std::string msg = ErrorOf([] { CrsTransform t("EPSG:4979", "EPSG:21781+5728"); });
   EXPECT_NE(msg.find("no acceptable operation"), std::string::npos) << msg;
   EXPECT_NE(msg.find("Ballpark"), std::string::npos) << msg;

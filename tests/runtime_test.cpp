@@ -308,7 +308,7 @@ TEST(RuntimeProfile, LoadRefusesBadFiles) {
 // A fix is `ok` only within the profile's sigma limits: the position's
 // largest axis in any direction (a covariance whose E, N and U variances
 // are each inside the limit can still be long along a diagonal), and the
-// yaw (every fix above 2.5 deg in session 9's runs was a gross error).
+// yaw (every fix above 2.5 deg on small and zurich was a gross error).
 TEST(RuntimeLocalizer, FixCovarianceLimitsTakeTheLargestAxisAndTheYaw) {
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);
@@ -875,7 +875,7 @@ TEST(RuntimePipeline, RenderedFlightSameOutputInBothThreadModesAndRuns) {
   WriteTile(dir.File("tile.mavdb"), RenderedTile(texture));
   auto tile = TileReader::Open(dir.File("tile.mavdb"));
 
-  // The AR.Drone front camera of DESIGN.md, with its strong distortion.
+  // The AR.Drone front camera of docs/design.md#numbers-from-the-seed, with its strong distortion.
   CameraInfo camera;
   camera.camera.width = 640;
   camera.camera.height = 360;

@@ -380,7 +380,7 @@ TEST(RelativePose, BothFramesUpConstrainTheRotationOfAPlanarScene) {
   }
   std::printf("mean rotation error %.3f deg free, %.3f deg with both frames' up (%d of %d used)\n",
               sum_free / trials, sum_vertical / trials, used, trials);
-  // Measured: 0.25 -> 0.22 deg at the default seed; the synthetic planar
+  // Measured at the default seed: 0.25 deg free, 0.22 deg with the up; the planar
   // scene does not show the 0.5-0.8 deg per step of small's real frames.
   EXPECT_GE(used, trials - 2);
   EXPECT_LT(sum_vertical, sum_free);
@@ -780,7 +780,7 @@ TEST(GpsHeightCheck, FailsStoreyShiftsAndReanchorsAfterABiasJump) {
   for (int k = 0; k < 10; ++k) EXPECT_TRUE(off.Check(k % 2 ? 0.0 : 30.0, 0));
 }
 
-// The failure it was made for (zurich flight_05, session 6): a good track,
+// The failure it was made for (zurich flight_05): a good track,
 // then fixes of a facade matched three storeys off, which agree with each
 // other; without the height check four of them end the track and the next
 // restarts it 10 m low; with it they are rejected without ending it.
@@ -841,7 +841,7 @@ TEST(Tracker, StoreyShiftedFixesDoNotEndATrackWhenGpsHeightsAreGiven) {
 double AxisElevationDeg(const Pose& p) { return RadToDeg(std::asin(p.world_from_cam.col(2).z())); }
 
 // A weak fix (4 deg yaw sigma) whose pitch is 12 deg wrong but whose position
-// and yaw pass the gate (zurich flight_00, session 6: a far plane of points)
+// and yaw pass the gate (zurich flight_00: a far plane of points)
 // moves the track's pitch by its weight only, not to its own; VO carried the
 // pitch well since the last fix.
 TEST(Tracker, AWeakFixDoesNotImposeItsTilt) {

@@ -188,7 +188,7 @@ The flight comparison tables below state each target with its verdict: mavloc
 as high; ahead of COLMAP on recall@(5 m, 10 deg) and time per frame; our
 robust PnP at least as fast as OpenCV USAC MAGSAC++ at equal or better
 accuracy. The seed thesis' own figures (3.2 s per frame on an 8-core laptop,
-45% of frames recognised at 100% precision; DESIGN.md) stand in every
+45% of frames recognised at 100% precision; docs/design.md#numbers-from-the-seed) stand in every
 comparison table as the historical anchor.
 
 HEAD

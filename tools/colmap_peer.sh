@@ -3,7 +3,7 @@
 # for instead of mavloc. A COLMAP model of the tile's regular cutouts with
 # their KNOWN poses (features, matching, triangulation with fixed poses), then
 # the flight's undistorted frames registered against it; their poses go back
-# to a DATASET.md poses.csv that mavloc-eval scores.
+# to a docs/dataset.md#poses that mavloc-eval scores.
 #
 #   tools/colmap_peer.sh --dataset DIR --work WORKDIR --flight ID --out poses.csv
 #                        [--db TILE] [--colmap-work DIR] [--threads 2]

@@ -1,5 +1,5 @@
 // mavloc-eval: scores a flight's poses.csv against the dataset's ground truth
-// with the metrics of DATASET.md section 4.
+// with the metrics of docs/dataset.md#metrics.
 //   mavloc-eval --dataset DIR --flight ID --poses poses.csv [--json FILE]
 //               [--plots OUTDIR [--extra-path NAME=FILE.csv ...]]
 // --plots also writes the pictures of tools/eval_plots.h (top view, E/N/U over
@@ -23,7 +23,7 @@ void Usage() {
                "usage: mavloc-eval --dataset DIR --flight ID --poses poses.csv [--json FILE]\n"
                "                   [--plots OUTDIR [--extra-path NAME=FILE.csv ...]]\n"
                "  prints recall@(0.25 m, 2 deg), (0.5 m, 5 deg), (1 m, 5 deg), (5 m, 10 deg), gross error rate,\n"
-               "  median/p95 errors, covariance consistency and time per frame (DATASET.md section 4).\n"
+               "  median/p95 errors, covariance consistency and time per frame (docs/dataset.md#metrics).\n"
                "  --plots OUTDIR: OUTDIR/<flight>_topview.png, _enu.png, _ellipses.png, _paths.geojson\n"
                "  --extra-path NAME=FILE.csv: one more path (columns frame_id,E,N[,U]) in the plots, repeatable\n");
 }
@@ -89,7 +89,7 @@ int main(int argc, char** argv) {
     }
     const std::string truth_path = dataset + "/groundtruth/flights/" + flight + ".csv";
     if (!std::filesystem::exists(truth_path))
-      throw mavloc::InputError(truth_path, "no ground truth for flight '" + flight + "' (optional in DATASET.md, needed to score)");
+      throw mavloc::InputError(truth_path, "no ground truth for flight '" + flight + "' (optional in docs/dataset.md, needed to score)");
     const auto truth = mavloc::ReadFrameTruth(truth_path);
     const auto poses = mavloc::ReadPoses(poses_path);
     const mavloc::FlightMetrics m = mavloc::EvaluateFlight(truth, poses, poses_path);

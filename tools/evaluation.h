@@ -1,4 +1,4 @@
-// The metrics of DATASET.md section 4: a flight's poses.csv scored against
+// The metrics of docs/dataset.md#metrics: a flight's poses.csv scored against
 // its ground truth. Used by mavloc-eval, the end-to-end tests and the
 // benchmarks, so that every number in the project is computed one way.
 #pragma once

@@ -11,7 +11,7 @@
 // images.txt holds q and t of cam_from_world (X_cam = R X_world + t, q =
 // (qw, qx, qy, qz) Hamilton), the camera frame has OpenCV axes, and pixel
 // coordinates put the centre of the top-left pixel at (0.5, 0.5), not at
-// (0, 0) as OpenCV and DATASET.md do: a principal point moves by +0.5 px.
+// (0, 0) as OpenCV and docs/dataset.md do: a principal point moves by +0.5 px.
 // COLMAP computes in double, but its triangulation and bundle adjustment are
 // conditioned for coordinates near the scene (and some of its outputs are
 // printed with few digits), so the model is expressed relative to the tile

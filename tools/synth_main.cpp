@@ -1,6 +1,6 @@
 // mavloc-synth --preset NAME --seed N --out DIR [--zoom Z] [--stitched] [--threads T] [--quiet]
 //              [--preview DIR]
-// Writes one synthetic dataset (DATASET.md) with ground truth; see
+// Writes one synthetic dataset (docs/dataset.md) with ground truth; see
 // docs/synthetic_world.md.
 #include <chrono>
 #include <cstdio>

@@ -1,7 +1,7 @@
 %YAML:1.0
 ---
 # Parrot AR.Drone 2.0 front camera, 640 x 360 (the seed's calibration,
-# DESIGN.md). radtan = OpenCV k1 k2 p1 p2 k3.
+# docs/design.md#numbers-from-the-seed). radtan = OpenCV k1 k2 p1 p2 k3.
 image_width: 640
 image_height: 360
 camera_matrix: !!opencv-matrix

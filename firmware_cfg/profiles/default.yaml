@@ -52,7 +52,7 @@ monte_carlo_subsets: 200
 monte_carlo_subset_size: 8
 monte_carlo_min_valid: 20
 max_position_sigma_m: 10.0
-max_yaw_sigma_deg: 2.5            # every fix above it in session 10's runs was a gross error
+max_yaw_sigma_deg: 2.5            # every fix above it on small and zurich was a gross error
 covariance: "larger"        # analytic | monte_carlo | larger
 covariance_scale: 1.0
 model_position_sigma_m: 0.15        # the tile's own error, added to every fix's E, N, U variance

@@ -121,7 +121,7 @@ int RunCompare(const Args& args) {
   table.rows.push_back({"seed thesis (historical anchor)", "-", "-", "-", "45% recognised", "0% (100% precision)", "-",
                         "3200", ref->ms_per_frame > 0 ? Fmt("%.1fx", 3200.0 / ref->ms_per_frame) : std::string("-"),
                         "-", "-",
-                        "8-core laptop, 8 neighbours, ASIFT (DESIGN.md); not this machine or flight"});
+                        "8-core laptop, 8 neighbours, ASIFT (docs/design.md#numbers-from-the-seed); not this machine or flight"});
 
   // The issue's targets.
   Table targets;
@@ -162,7 +162,7 @@ int RunCompare(const Args& args) {
   std::ostringstream text;
   text << "### Flight " << flight << ": mavloc and its peers on the same frames\n\n"
        << (args.Has("common-frames") ? Fmt("Scored on the %zu frames every method has a row for.\n\n", scored_truth.size()) : std::string())
-       << "recall: share of all frames within the threshold (DATASET.md section 4); gross errors: share of ok frames "
+       << "recall: share of all frames within the threshold (docs/dataset.md#metrics); gross errors: share of ok frames "
           "> 5 m or > 10 deg; wall ms per frame: median of the poses.csv `ms` column unless given; CPU ms per frame: mean process CPU time "
           "per frame (all threads) where the program reports it. Speed targets use CPU time where both sides have it.\n\n"
        << table.Markdown() << "\nTargets (issue 6)\n\n" << targets.Markdown() << "\n";

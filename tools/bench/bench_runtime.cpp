@@ -11,9 +11,9 @@
 //  - heap allocations per frame in steady state, counted with this binary's
 //    global operator new: capture (FrameSource::Next), front end
 //    (FrontEnd::Prepare: undistort + features) and solver
-//    (Localizer::Solve: candidates to output, DESIGN.md's zero-allocation
-//    set), after a warm-up pass over the same prepared frames.
-//  - with --dataset: the DATASET.md section 4 metrics (tools/evaluation.h).
+//    (Localizer::Solve: candidates to output, the zero-allocation
+//    set of docs/design.md#hot-loop), after a warm-up pass over the same prepared frames.
+//  - with --dataset: the metrics of docs/dataset.md#metrics (tools/evaluation.h).
 #include <chrono>
 #include <cstdio>
 #include <ctime>
@@ -298,7 +298,7 @@ int RunRuntime(const Args& args) {
                                m.ok ? Fmt("%.3f", m.median_position_m) : std::string("-"), Fmt("%.1f", m.median_ms),
                                Fmt("%.1f", m.p99_ms)});
     }
-    text << "Accuracy (DATASET.md section 4, last run of each; gross errors: share of ok frames > 5 m or > 10 deg)\n\n"
+    text << "Accuracy (docs/dataset.md#metrics, last run of each; gross errors: share of ok frames > 5 m or > 10 deg)\n\n"
          << accuracy.Markdown() << "\n";
   }
   Publish(out_dir, "runtime", text.str());

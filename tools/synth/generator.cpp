@@ -120,7 +120,7 @@ struct FlightPlan {
     }
     return a;
   }
-  // Body pose at time t (and the AGL height), DATASET.md conventions.
+  // Body pose at time t (and the AGL height), docs/dataset.md#frames-and-conventions.
   void At(double t, Vec3* position, YawPitchRoll* ypr) const {
     const double s = s0 + speed * t;
     const Vec2 c = path.Position(s);

@@ -1,4 +1,4 @@
-// mavloc-synth: one synthetic dataset (DATASET.md, ground truth included)
+// mavloc-synth: one synthetic dataset (docs/dataset.md, ground truth included)
 // from a preset and a seed. The same (preset, seed, options) gives the same
 // bytes: nothing depends on the clock or on thread order.
 #pragma once
@@ -33,7 +33,7 @@ struct Preset {
 // "tiny", "small", "zurich"; throws InputError for any other name.
 Preset PresetByName(const std::string& name);
 
-// The AR.Drone 2.0 front camera of DESIGN.md (640 x 360, radtan).
+// The AR.Drone 2.0 front camera of docs/design.md#numbers-from-the-seed (640 x 360, radtan).
 PinholeCamera ArDroneCamera();
 
 struct GenerateReport {

@@ -1,7 +1,7 @@
 // Pictures of a generated dataset for docs/synthetic_world.md: a top view
 // of the city (footprints by roof type, streets, the panorama path and the
 // flight paths), a downscaled panorama, a cutout-sized perspective view cut
-// from it (DATASET.md cutout conventions) and a few flight frames.
+// from it (docs/dataset.md#frames-and-conventions) and a few flight frames.
 #pragma once
 
 #include <cstdint>

@@ -20,7 +20,7 @@ namespace mavloc::synth {
 // Sub-pixel offsets (in [-0.5, 0.5)^2) of sample k of spp for one pixel.
 Vec2 SampleOffset(int k, int spp, uint64_t pixel_hash);
 
-// An equirectangular panorama (DATASET.md section 1) of width x 2 height at
+// An equirectangular panorama (docs/dataset.md#frames-and-conventions) of width x 2 height at
 // the pose world_from_body, position: 8-bit BGR.
 cv::Mat RenderEquirect(const Shader& shader, const Mat3& world_from_body, const Vec3& position, int width, int spp,
                        uint64_t image_seed, int threads);

@@ -4,7 +4,7 @@
 // Lambert + ambient lighting with hard shadows by a shadow ray, a sky with a
 // gradient, sun glow and procedural clouds, and distance haze.
 //
-// Two conditions (DATASET.md: panoramas and flights are taken at different
+// Two conditions (docs/dataset.md: panoramas and flights are taken at different
 // times): A = summer morning, sun from the east, clear sky with some clouds,
 // trees in leaf, shop signs set A; B = late-autumn afternoon, low sun from the
 // south-west through haze and heavy clouds, bare trees, shop signs set B,

@@ -39,7 +39,7 @@ if(MAVLOC_NATIVE)
   add_compile_options(-march=native)
 endif()
 
-# ---- dependencies (facts in docs/design.md#dependencies) -------------------------------------
+# ---- dependencies (facts in docs/design.md#dependencies) -------------------
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc features2d calib3d flann imgcodecs videoio)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PROJ 9 REQUIRED CONFIG)

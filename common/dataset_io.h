@@ -1,6 +1,6 @@
-// Readers and writers for the dataset layout of docs/dataset.md#dataset-layout: dataset.json,
-// panoramas/index.csv, flights/<id>/camera.yaml and frames.csv, the ground
-// truth tables and the runtime's poses.csv. Readers validate every field and
+// Readers and writers for the dataset layout of docs/dataset.md#dataset-layout:
+// dataset.json, panoramas/index.csv, flights/<id>/camera.yaml and frames.csv,
+// the ground truth tables and the runtime's poses.csv. Readers validate every field and
 // throw InputError (file, line, column, problem); writers are atomic.
 #pragma once
 

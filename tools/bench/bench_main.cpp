@@ -1,4 +1,5 @@
-// mavloc-bench: the benchmark program of issue 6 (docs/benchmarks.md).
+// mavloc-bench: the benchmark program of issue 6 (BENCHMARKS.md says how to
+// run it and what each table measures).
 // Subcommands print a markdown table and write it to --out DIR/<name>.md;
 // tools/bench.sh runs them all and assembles BENCHMARKS.md.
 //

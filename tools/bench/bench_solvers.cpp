@@ -369,7 +369,7 @@ int RunSolvers(const Args& args) {
   std::ostringstream text;
   text << "### Robust PnP on identical correspondences\n\n"
        << Fmt("%d trials per row (after 2 warm-up trials), seed %llu; 640x360 pinhole fx 558, facade points 5-30 m "
-              "deep, 1 px noise, times are process CPU time per call (all threads; the team machine is shared, wall times "
+              "deep, 1 px noise, times are process CPU time per call (all threads; the machine is shared, wall times "
               "carry other jobs' preemption, median wall ms shown for reference), threshold %.0f px, confidence %.2f, at most %d iterations for every method; "
               "methods interleaved trial by trial with a rotating start; time / USAC is the ratio of median CPU times to "
               "OpenCV USAC MAGSAC++ in the same run; median errors over the trials that returned a pose; "

@@ -262,7 +262,7 @@ elif [ "$PEERS" = 1 ] && [ -x "$BIN/mavloc-seed-baseline" ]; then
     echo "bench: the seed baseline failed, see $TABLES/seed_baseline.log" | tee -a "$TABLES/peers.txt"
   fi
 else
-  echo "bench: seed baseline skipped (no $BIN/mavloc-seed-baseline: tools/seed_baseline_main.cpp not there yet)" | tee -a "$TABLES/peers.txt"
+  echo "bench: seed baseline skipped (no $BIN/mavloc-seed-baseline)" | tee -a "$TABLES/peers.txt"
 fi
 if [ "$PEERS" = 1 ] && [ "$COLMAP" = 1 ] && [ "$REUSE_PEERS" = 1 ] && [ -f "$TABLES/colmap_poses.csv" ]; then
   echo "bench: COLMAP peer: poses of an earlier run reused (--reuse-peers)"

@@ -1,6 +1,6 @@
 # mavloc: offline tile builder + embedded-style runtime localizer.
 # One library per top-level folder; the link lists below are the architecture
-# (DESIGN.md): the runtime links only what a companion computer carries.
+# (docs/design.md#layout): the runtime links only what a companion computer carries.
 cmake_minimum_required(VERSION 3.22)
 project(mavloc VERSION 0.1.0 LANGUAGES CXX)
 
@@ -39,7 +39,7 @@ if(MAVLOC_NATIVE)
   add_compile_options(-march=native)
 endif()
 
-# ---- dependencies (facts in DESIGN.md) -------------------------------------
+# ---- dependencies (facts in docs/design.md#dependencies) -------------------
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc features2d calib3d flann imgcodecs)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PROJ 9 REQUIRED CONFIG)
@@ -128,7 +128,7 @@ mavloc_collect_links(mavloc-localize "${mavloc_runtime_pending}" runtime_links)
 foreach(l IN LISTS runtime_links)
   if(l MATCHES "${mavloc_runtime_forbidden}")
     message(FATAL_ERROR "mavloc-localize links ${l}: the runtime must not depend on the builder, PROJ, "
-      "GeographicLib, sqlite, Embree, OpenImageIO, OpenEXR or OpenCV's videoio, highgui, calib3d, flann (DESIGN.md)")
+      "GeographicLib, sqlite, Embree, OpenImageIO, OpenEXR or OpenCV's videoio, highgui, calib3d, flann (docs/design.md#layout)")
   endif()
 endforeach()
 

@@ -12,7 +12,7 @@
 // Every buffer of the Localizer is allocated in its constructor from the
 // profile's maxima; Solve() does no heap allocation in steady state
 // (tests/runtime_test.cpp counts). Solve() never throws: a frame without a
-// pose gets a DATASET.md status that says why.
+// pose gets a status of docs/dataset.md that says why.
 //
 // Deadlines: every stage checks the frame's deadline and ends with its best
 // so far (the matcher keeps the cutouts it finished, RANSAC its best model,

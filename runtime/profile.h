@@ -2,7 +2,7 @@
 // tune (time budget, threads, buffer maxima, thresholds), read once from an
 // OpenCV FileStorage YAML file (firmware_cfg/profiles/*.yaml) and validated
 // once by Check(). The per-frame path never re-validates. All per-frame
-// buffers are sized from the max_* fields at start-up (DESIGN.md "Hot loop").
+// buffers are sized from the max_* fields at start-up (docs/design.md#hot-loop).
 //
 // Every field is declared once, in MAVLOC_PROFILE_FIELDS below, with its
 // type, default, valid range, unit and meaning (as PX4 declares its
@@ -10,7 +10,7 @@
 // Check(), Load(), ToYaml(), firmware_cfg/profiles/default.yaml and the
 // table of firmware_cfg/README.md all come from that list (the last two are
 // checked against it by tests/runtime_test.cpp). RANSAC and Monte Carlo
-// defaults follow the seed thesis (DESIGN.md "Numbers from the seed").
+// defaults follow the seed thesis (docs/design.md#numbers-from-the-seed).
 #pragma once
 
 #include <cstdint>

@@ -1,16 +1,16 @@
 # The test suite: one GoogleTest binary per area (tests/<area>_test.cpp),
-# discovered by ctest. MAVLOC_SOURCE_DIR and MAVLOC_SHARED_DIR tell tests where
-# the repo and the read-only shared/ folder (real photographs) are.
+# discovered by ctest. MAVLOC_SOURCE_DIR, MAVLOC_TEST_DATA_DIR and MAVLOC_BIN_DIR
+# tell tests where the repo, its test photographs (tests/data) and the built
+# programs are.
 find_package(GTest REQUIRED)
 include(GoogleTest)
-get_filename_component(MAVLOC_SHARED_DIR ${CMAKE_SOURCE_DIR}/../shared ABSOLUTE)
 file(GLOB MAVLOC_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
 foreach(src IN LISTS MAVLOC_TEST_SOURCES)
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
   target_link_libraries(${name} PRIVATE mavloc_tools GTest::gtest GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
-    MAVLOC_SOURCE_DIR="${CMAKE_SOURCE_DIR}" MAVLOC_SHARED_DIR="${MAVLOC_SHARED_DIR}"
+    MAVLOC_SOURCE_DIR="${CMAKE_SOURCE_DIR}" MAVLOC_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
     MAVLOC_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()

@@ -65,7 +65,7 @@ void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 namespace mavloc {
 namespace {
 
-const std::string kRealData = std::string(MAVLOC_SHARED_DIR) + "/realdata/";
+const std::string kRealData = std::string(MAVLOC_TEST_DATA_DIR) + "/";
 const std::string kHerz = kRealData + "strecha/Herz-Jesus-P8/";
 
 uint64_t TestSeed() {
@@ -80,9 +80,8 @@ struct TrueCamera {
   Eigen::Vector3d centre;
 };
 
-// Strecha camera file; K rescaled to an image downscaled by `scale`
-// (pixel centres: x' = s (x + 0.5) - 0.5).
-TrueCamera ReadStrechaCamera(const std::string& path, double scale) {
+// Strecha camera file (K, distortion, world_from_cam, centre, size).
+TrueCamera ReadStrechaCamera(const std::string& path) {
   std::ifstream in(path);
   if (!in) ADD_FAILURE() << "cannot read " << path;
   TrueCamera c;
@@ -91,9 +90,6 @@ TrueCamera ReadStrechaCamera(const std::string& path, double scale) {
   for (int i = 0; i < 3; ++i) in >> v;
   for (int i = 0; i < 9; ++i) { in >> v; c.world_from_cam(i / 3, i % 3) = v; }
   for (int i = 0; i < 3; ++i) in >> c.centre(i);
-  Eigen::Matrix3d s;
-  s << scale, 0, 0.5 * scale - 0.5, 0, scale, 0.5 * scale - 0.5, 0, 0, 1;
-  c.K = s * c.K;
   return c;
 }
 
@@ -249,8 +245,8 @@ struct HerzJesus {
       for (int i : {0, 1, 7}) {
         char name[16];
         std::snprintf(name, sizeof name, "%04d", i);
-        p->image[i] = ReadGray(kHerz + "images/" + name + ".jpg", 4);
-        p->camera[i] = ReadStrechaCamera(kHerz + "gt_dense_cameras/" + name + ".jpg.camera", 0.25);
+        p->image[i] = ReadGray(kHerz + "images/" + name + ".png");
+        p->camera[i] = ReadStrechaCamera(kHerz + "gt_dense_cameras/" + name + ".png.camera");
       }
       FitFacadePlane(p->camera[0], p->camera[1], p->image[0], p->image[1], &p->plane_n, &p->plane_d);
       return p;
@@ -386,9 +382,8 @@ class MatcherOxford : public ::testing::TestWithParam<OxfordCase> {};
 TEST_P(MatcherOxford, ManyCorrectMatches) {
   const OxfordCase c = GetParam();
   const std::string dir = kRealData + "oxford/" + c.sequence + "/";
-  const std::string ext = std::string(c.sequence) == "bark" ? ".ppm" : ".pgm";
-  const cv::Mat db = ReadGray(dir + "img1" + ext);
-  const cv::Mat query = ReadGray(dir + "img" + std::to_string(c.n) + ext);
+  const cv::Mat db = ReadGray(dir + "img1.png");
+  const cv::Mat query = ReadGray(dir + "img" + std::to_string(c.n) + ".png");
   const Eigen::Matrix3d a_from_b = ReadOxfordHomography(dir + "H1to" + std::to_string(c.n) + "p");
   const PairMatchResult r = MatchImagePair(query, db, RotationInvariantOptions());
   const int correct = CountCorrect(r.verified, a_from_b);
@@ -758,7 +753,7 @@ TEST(Matcher, DeterministicEndToEnd) {
     PairMatchOptions options;
   };
   const HerzJesus& hj = HerzJesus::Get();
-  const Case cases[] = {{ReadGray(kRealData + "oxford/boat/img3.pgm", 2), ReadGray(kRealData + "oxford/boat/img1.pgm", 2),
+  const Case cases[] = {{ReadGray(kRealData + "oxford/boat/img3.png", 2), ReadGray(kRealData + "oxford/boat/img1.png", 2),
                          RotationInvariantOptions()},
                         {SyntheticObliqueHerzJesus(), hj.image[7], PairMatchOptions{}}};
   for (const Case& c : cases) {
@@ -808,7 +803,7 @@ TEST(ViewSimulation, ViewsMapPixelsAsDeclared) {
 }
 
 TEST(ViewSimulation, KeypointsMapBackIntoTheCutoutAndHonourTheMask) {
-  const cv::Mat image = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
+  const cv::Mat image = ReadGray(kRealData + "oxford/boat/img1.png", 2);
   cv::Mat valid(image.size(), CV_8U, cv::Scalar(0));
   valid(cv::Rect(0, 0, image.cols / 2, image.rows)).setTo(255);
   ViewSimulationOptions vo;
@@ -834,7 +829,7 @@ TEST(ViewSimulation, KeypointsMapBackIntoTheCutoutAndHonourTheMask) {
 }
 
 TEST(Features, BudgetAndOptionsChecked) {
-  const cv::Mat image = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
+  const cv::Mat image = ReadGray(kRealData + "oxford/boat/img1.png", 2);
   FeatureOptions fo;
   fo.max_keypoints = 300;
   FeatureExtractor fx(fo);
@@ -856,7 +851,7 @@ TEST(Features, UprightDescriptorsFollowTheReferenceAxis) {
   const uint64_t seed = TestSeed();
   SCOPED_TRACE("seed " + std::to_string(seed) + " (replay with MAVLOC_TEST_SEED)");
   std::mt19937_64 rng(seed);
-  const cv::Mat reference = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
+  const cv::Mat reference = ReadGray(kRealData + "oxford/boat/img1.png", 2);
   ASSERT_FALSE(reference.empty());
   FeatureOptions fo = DefaultTileFeatureOptions();
   fo.max_keypoints = 800;
@@ -911,7 +906,7 @@ TEST(Features, UprightDescriptorsFollowTheReferenceAxis) {
 // edge softened, the sun on one side): with local contrast normalisation the
 // same points are found and described alike, many more than without it.
 TEST(Features, LocalNormalisationUndoesASmoothChangeOfLight) {
-  const cv::Mat reference = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
+  const cv::Mat reference = ReadGray(kRealData + "oxford/boat/img1.png", 2);
   ASSERT_FALSE(reference.empty());
   cv::Mat relit(reference.size(), CV_8U);
   for (int y = 0; y < reference.rows; ++y)
@@ -955,7 +950,7 @@ TEST(MatchProgram, WritesCsvAndRefusesBadInput) {
   const std::string bin = std::string(MAVLOC_BIN_DIR) + "/mavloc-match";
   const std::string dir = ::testing::TempDir();
   const std::string out = dir + "/mavloc_match_test.csv";
-  const std::string a = kRealData + "oxford/boat/img3.pgm", b = kRealData + "oxford/boat/img1.pgm";
+  const std::string a = kRealData + "oxford/boat/img3.png", b = kRealData + "oxford/boat/img1.png";
   std::remove(out.c_str());
   // The boat pair is rotated: rotation-invariant features.
   int rc = std::system((bin + " " + a + " " + b + " --plain-features --out " + out + " 2>/dev/null").c_str());

@@ -1,7 +1,9 @@
 # mavloc_runtime: frame sources, undistortion, candidates, matcher,
-# verification, pose, uncertainty, tracker, time budget, sinks.
+# verification, pose, uncertainty, tracker, time budget, sinks, and the
+# MAVLink link to the autopilot (mavlink/).
 # Never links builder, Embree, OpenImageIO or OpenEXR (checked at the top).
-file(GLOB MAVLOC_RUNTIME_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+file(GLOB MAVLOC_RUNTIME_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp
+     ${CMAKE_CURRENT_SOURCE_DIR}/mavlink/*.cpp)
 list(FILTER MAVLOC_RUNTIME_SOURCES EXCLUDE REGEX "_main\\.cpp$")
 if(MAVLOC_RUNTIME_SOURCES)
   add_library(mavloc_runtime STATIC ${MAVLOC_RUNTIME_SOURCES})

@@ -1,0 +1,522 @@
+// Tests of the MAVLink framing (runtime/mavlink/): the CRC, CRC_EXTRA and
+// wire order against the message definitions transcribed here from
+// minimal.xml / standard.xml / common.xml, randomized encode -> parse ->
+// decode round trips in random pieces, trailing-zero truncation, and a
+// parser fed garbage, bit flips, truncated, unknown and signed packets.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "common/random.h"
+#include "runtime/mavlink/frame.h"
+#include "runtime/mavlink/messages.h"
+#include "tests/test_util.h"
+
+namespace mavloc::mavlink {
+namespace {
+
+using testing::TestSeed;
+
+// ---- the definitions, as the XML files write them -----------------------------
+
+struct DefField {
+  std::string type;  // as in the XML ("uint8_t_mavlink_version" included)
+  std::string name;
+  int array_length = 0;
+  bool extension = false;
+};
+struct Definition {
+  std::string name;
+  std::vector<DefField> fields;  // definition order
+};
+
+int TypeSize(const std::string& type) {
+  if (type == "uint64_t" || type == "int64_t" || type == "double") return 8;
+  if (type == "uint32_t" || type == "int32_t" || type == "float") return 4;
+  if (type == "uint16_t" || type == "int16_t") return 2;
+  return 1;
+}
+
+// The base fields by type size (stable), then the extensions.
+std::vector<DefField> WireOrder(const Definition& d) {
+  std::vector<DefField> base, ext;
+  for (const DefField& f : d.fields) (f.extension ? ext : base).push_back(f);
+  std::stable_sort(base.begin(), base.end(),
+                   [](const DefField& a, const DefField& b) { return TypeSize(a.type) > TypeSize(b.type); });
+  base.insert(base.end(), ext.begin(), ext.end());
+  return base;
+}
+
+uint8_t CrcExtraFromDefinition(const Definition& d) {
+  std::string text = d.name + " ";
+  std::vector<uint8_t> bytes(text.begin(), text.end());
+  for (const DefField& f : WireOrder(d)) {
+    if (f.extension) continue;
+    const std::string type = f.type == "uint8_t_mavlink_version" ? "uint8_t" : f.type;
+    for (char c : type + " " + f.name + " ") bytes.push_back(static_cast<uint8_t>(c));
+    if (f.array_length > 0) bytes.push_back(static_cast<uint8_t>(f.array_length));
+  }
+  const uint16_t crc = CrcAccumulate(bytes.data(), bytes.size(), kCrcInit);
+  return static_cast<uint8_t>((crc & 0xFF) ^ (crc >> 8));
+}
+
+DefField F(const char* type, const char* name, int array_length = 0) { return {type, name, array_length, false}; }
+DefField X(const char* type, const char* name, int array_length = 0) { return {type, name, array_length, true}; }
+
+Definition HeartbeatDef() {
+  return {"HEARTBEAT",
+          {F("uint8_t", "type"), F("uint8_t", "autopilot"), F("uint8_t", "base_mode"), F("uint32_t", "custom_mode"),
+           F("uint8_t", "system_status"), F("uint8_t_mavlink_version", "mavlink_version")}};
+}
+Definition GpsRawIntDef() {
+  return {"GPS_RAW_INT",
+          {F("uint64_t", "time_usec"), F("uint8_t", "fix_type"), F("int32_t", "lat"), F("int32_t", "lon"),
+           F("int32_t", "alt"), F("uint16_t", "eph"), F("uint16_t", "epv"), F("uint16_t", "vel"), F("uint16_t", "cog"),
+           F("uint8_t", "satellites_visible"), X("int32_t", "alt_ellipsoid"), X("uint32_t", "h_acc"),
+           X("uint32_t", "v_acc"), X("uint32_t", "vel_acc"), X("uint32_t", "hdg_acc"), X("uint16_t", "yaw")}};
+}
+Definition AttitudeDef() {
+  return {"ATTITUDE",
+          {F("uint32_t", "time_boot_ms"), F("float", "roll"), F("float", "pitch"), F("float", "yaw"),
+           F("float", "rollspeed"), F("float", "pitchspeed"), F("float", "yawspeed")}};
+}
+Definition GlobalPositionIntDef() {
+  return {"GLOBAL_POSITION_INT",
+          {F("uint32_t", "time_boot_ms"), F("int32_t", "lat"), F("int32_t", "lon"), F("int32_t", "alt"),
+           F("int32_t", "relative_alt"), F("int16_t", "vx"), F("int16_t", "vy"), F("int16_t", "vz"),
+           F("uint16_t", "hdg")}};
+}
+Definition SetGpsGlobalOriginDef() {
+  return {"SET_GPS_GLOBAL_ORIGIN",
+          {F("uint8_t", "target_system"), F("int32_t", "latitude"), F("int32_t", "longitude"),
+           F("int32_t", "altitude"), X("uint64_t", "time_usec")}};
+}
+Definition GpsGlobalOriginDef() {
+  return {"GPS_GLOBAL_ORIGIN",
+          {F("int32_t", "latitude"), F("int32_t", "longitude"), F("int32_t", "altitude"), X("uint64_t", "time_usec")}};
+}
+Definition CommandLongDef() {
+  return {"COMMAND_LONG",
+          {F("uint8_t", "target_system"), F("uint8_t", "target_component"), F("uint16_t", "command"),
+           F("uint8_t", "confirmation"), F("float", "param1"), F("float", "param2"), F("float", "param3"),
+           F("float", "param4"), F("float", "param5"), F("float", "param6"), F("float", "param7")}};
+}
+Definition VisionPositionEstimateDef() {
+  return {"VISION_POSITION_ESTIMATE",
+          {F("uint64_t", "usec"), F("float", "x"), F("float", "y"), F("float", "z"), F("float", "roll"),
+           F("float", "pitch"), F("float", "yaw"), X("float", "covariance", 21), X("uint8_t", "reset_counter")}};
+}
+Definition DistanceSensorDef() {
+  return {"DISTANCE_SENSOR",
+          {F("uint32_t", "time_boot_ms"), F("uint16_t", "min_distance"), F("uint16_t", "max_distance"),
+           F("uint16_t", "current_distance"), F("uint8_t", "type"), F("uint8_t", "id"), F("uint8_t", "orientation"),
+           F("uint8_t", "covariance"), X("float", "horizontal_fov"), X("float", "vertical_fov"),
+           X("float", "quaternion", 4), X("uint8_t", "signal_quality")}};
+}
+Definition GpsInputDef() {
+  return {"GPS_INPUT",
+          {F("uint64_t", "time_usec"), F("uint8_t", "gps_id"), F("uint16_t", "ignore_flags"),
+           F("uint32_t", "time_week_ms"), F("uint16_t", "time_week"), F("uint8_t", "fix_type"), F("int32_t", "lat"),
+           F("int32_t", "lon"), F("float", "alt"), F("float", "hdop"), F("float", "vdop"), F("float", "vn"),
+           F("float", "ve"), F("float", "vd"), F("float", "speed_accuracy"), F("float", "horiz_accuracy"),
+           F("float", "vert_accuracy"), F("uint8_t", "satellites_visible"), X("uint16_t", "yaw")}};
+}
+Definition OdometryDef() {
+  return {"ODOMETRY",
+          {F("uint64_t", "time_usec"), F("uint8_t", "frame_id"), F("uint8_t", "child_frame_id"), F("float", "x"),
+           F("float", "y"), F("float", "z"), F("float", "q", 4), F("float", "vx"), F("float", "vy"), F("float", "vz"),
+           F("float", "rollspeed"), F("float", "pitchspeed"), F("float", "yawspeed"),
+           F("float", "pose_covariance", 21), F("float", "velocity_covariance", 21), X("uint8_t", "reset_counter"),
+           X("uint8_t", "estimator_type"), X("int8_t", "quality")}};
+}
+
+// The library's layout of M agrees with the definition: same fields in the
+// same order, CRC_EXTRA computed = stated = from the definition, offsets
+// in the definition's wire order.
+template <class M> void ExpectMatchesDefinition(const Definition& def) {
+  SCOPED_TRACE(def.name);
+  const Layout& layout = LayoutOf<M>();
+  ASSERT_EQ(layout.num_fields, static_cast<int>(def.fields.size()));
+  for (int i = 0; i < layout.num_fields; ++i) {
+    const FieldSlot& s = layout.fields[i];
+    const DefField& d = def.fields[static_cast<size_t>(i)];
+    EXPECT_EQ(s.name, d.name);
+    EXPECT_EQ(s.type, d.type == "uint8_t_mavlink_version" ? std::string("uint8_t") : d.type);
+    EXPECT_EQ(s.array ? s.count : 0, d.array_length);
+    EXPECT_EQ(s.extension, d.extension);
+  }
+  EXPECT_EQ(CrcExtraFromDefinition(def), M::kCrcExtra);
+  EXPECT_EQ(layout.crc_extra, M::kCrcExtra);
+  EXPECT_EQ(CrcExtraOf(M::kId), M::kCrcExtra);
+  int offset = 0;
+  for (const DefField& f : WireOrder(def)) {
+    bool found = false;
+    for (int i = 0; i < layout.num_fields; ++i)
+      if (layout.fields[i].name == f.name) {
+        EXPECT_EQ(layout.fields[i].offset, offset) << f.name;
+        found = true;
+      }
+    EXPECT_TRUE(found) << f.name;
+    offset += TypeSize(f.type) * std::max(1, f.array_length);
+  }
+  EXPECT_EQ(layout.payload_length, offset);
+}
+
+TEST(MavlinkCrc, CheckValueOfCrc16Mcrf4xx) {
+  const char* text = "123456789";
+  EXPECT_EQ(CrcAccumulate(reinterpret_cast<const uint8_t*>(text), 9, kCrcInit), 0x6F91);
+}
+
+TEST(MavlinkDefinitions, LayoutAndCrcExtraMatchTheXml) {
+  ExpectMatchesDefinition<Heartbeat>(HeartbeatDef());
+  ExpectMatchesDefinition<GpsRawInt>(GpsRawIntDef());
+  ExpectMatchesDefinition<Attitude>(AttitudeDef());
+  ExpectMatchesDefinition<GlobalPositionInt>(GlobalPositionIntDef());
+  ExpectMatchesDefinition<SetGpsGlobalOrigin>(SetGpsGlobalOriginDef());
+  ExpectMatchesDefinition<GpsGlobalOrigin>(GpsGlobalOriginDef());
+  ExpectMatchesDefinition<CommandLong>(CommandLongDef());
+  ExpectMatchesDefinition<VisionPositionEstimate>(VisionPositionEstimateDef());
+  ExpectMatchesDefinition<DistanceSensor>(DistanceSensorDef());
+  ExpectMatchesDefinition<GpsInput>(GpsInputDef());
+  ExpectMatchesDefinition<Odometry>(OdometryDef());
+  EXPECT_EQ(CrcExtraOf(12345), -1);
+}
+
+TEST(MavlinkDefinitions, BaseLengthsAreTheMavlink1Lengths) {
+  // The payload lengths without extensions, as the definitions' tables state them.
+  EXPECT_EQ(LayoutOf<Heartbeat>().base_length, 9);
+  EXPECT_EQ(LayoutOf<GpsRawInt>().base_length, 30);
+  EXPECT_EQ(LayoutOf<Attitude>().base_length, 28);
+  EXPECT_EQ(LayoutOf<GlobalPositionInt>().base_length, 28);
+  EXPECT_EQ(LayoutOf<VisionPositionEstimate>().base_length, 32);
+  EXPECT_EQ(LayoutOf<DistanceSensor>().base_length, 14);
+  EXPECT_EQ(LayoutOf<GpsInput>().base_length, 63);
+  EXPECT_EQ(LayoutOf<Odometry>().base_length, 230);
+  EXPECT_EQ(LayoutOf<Odometry>().payload_length, 233);
+}
+
+// ---- randomized round trips ------------------------------------------------------
+
+// Fills every field with random bits (floats: random finite values; some
+// fields zero so that truncation has something to trim).
+class RandomFiller {
+ public:
+  explicit RandomFiller(uint64_t& rng) : rng_(rng) {}
+  void Extensions() {}
+  template <class T> void operator()(const char*, T& value) {
+    if constexpr (std::is_array_v<T>) {
+      for (auto& v : value) Fill(v);
+    } else {
+      Fill(value);
+    }
+  }
+
+ private:
+  template <class E> void Fill(E& v) {
+    if (RandomUniform01(rng_) < 0.2) {
+      v = 0;
+    } else if constexpr (std::is_floating_point_v<E>) {
+      v = static_cast<E>(RandomUniform(rng_, -1e6, 1e6));
+    } else {
+      v = static_cast<E>(RandomU64(rng_));
+    }
+  }
+  uint64_t& rng_;
+};
+
+// Payload bytes of a message (full length), to compare two messages field by field.
+template <class M> std::vector<uint8_t> FullPayload(const M& m) {
+  std::vector<uint8_t> bytes(kMaxPayload);
+  EncodePayload(m, bytes.data());
+  bytes.resize(static_cast<size_t>(LayoutOf<M>().payload_length));
+  return bytes;
+}
+
+template <class M> M RandomMessage(uint64_t& rng) {
+  M m;
+  RandomFiller fill(rng);
+  M::Fields(m, fill);
+  return m;
+}
+
+struct Sent {
+  uint32_t id;
+  std::vector<uint8_t> payload;  // full length
+  uint8_t sequence;
+};
+
+template <class M> void AppendRandom(uint64_t& rng, Endpoint* from, std::vector<uint8_t>* stream,
+                                     std::vector<Sent>* sent) {
+  const M m = RandomMessage<M>(rng);
+  uint8_t frame[kMaxPacket];
+  const uint8_t sequence = from->sequence;
+  const size_t n = Encode(m, from, frame);
+  EXPECT_LE(n, kHeaderV2 + static_cast<size_t>(LayoutOf<M>().payload_length) + 2);
+  stream->insert(stream->end(), frame, frame + n);
+  sent->push_back({M::kId, FullPayload(m), sequence});
+}
+
+void AppendRandomMessage(uint64_t& rng, Endpoint* from, std::vector<uint8_t>* stream, std::vector<Sent>* sent) {
+  switch (RandomIndex(rng, 11)) {
+    case 0: AppendRandom<Heartbeat>(rng, from, stream, sent); break;
+    case 1: AppendRandom<GpsRawInt>(rng, from, stream, sent); break;
+    case 2: AppendRandom<Attitude>(rng, from, stream, sent); break;
+    case 3: AppendRandom<GlobalPositionInt>(rng, from, stream, sent); break;
+    case 4: AppendRandom<SetGpsGlobalOrigin>(rng, from, stream, sent); break;
+    case 5: AppendRandom<GpsGlobalOrigin>(rng, from, stream, sent); break;
+    case 6: AppendRandom<CommandLong>(rng, from, stream, sent); break;
+    case 7: AppendRandom<VisionPositionEstimate>(rng, from, stream, sent); break;
+    case 8: AppendRandom<DistanceSensor>(rng, from, stream, sent); break;
+    case 9: AppendRandom<GpsInput>(rng, from, stream, sent); break;
+    default: AppendRandom<Odometry>(rng, from, stream, sent); break;
+  }
+}
+
+std::vector<uint8_t> DecodedFullPayload(const Packet& p) {
+  switch (p.message_id) {
+    case Heartbeat::kId: return FullPayload(p.As<Heartbeat>());
+    case GpsRawInt::kId: return FullPayload(p.As<GpsRawInt>());
+    case Attitude::kId: return FullPayload(p.As<Attitude>());
+    case GlobalPositionInt::kId: return FullPayload(p.As<GlobalPositionInt>());
+    case SetGpsGlobalOrigin::kId: return FullPayload(p.As<SetGpsGlobalOrigin>());
+    case GpsGlobalOrigin::kId: return FullPayload(p.As<GpsGlobalOrigin>());
+    case CommandLong::kId: return FullPayload(p.As<CommandLong>());
+    case VisionPositionEstimate::kId: return FullPayload(p.As<VisionPositionEstimate>());
+    case DistanceSensor::kId: return FullPayload(p.As<DistanceSensor>());
+    case GpsInput::kId: return FullPayload(p.As<GpsInput>());
+    case Odometry::kId: return FullPayload(p.As<Odometry>());
+  }
+  return {};
+}
+
+// Feeds the stream in random pieces; returns what the parser handed out.
+std::vector<Sent> ParseInPieces(const std::vector<uint8_t>& stream, uint64_t& rng, Parser* parser) {
+  std::vector<Sent> got;
+  size_t i = 0;
+  while (i < stream.size()) {
+    const size_t n = std::min(stream.size() - i, static_cast<size_t>(1 + RandomIndex(rng, 300)));
+    parser->Feed(stream.data() + i, n,
+                 [&](const Packet& p) { got.push_back({p.message_id, DecodedFullPayload(p), p.sequence}); });
+    i += n;
+  }
+  return got;
+}
+
+TEST(MavlinkFraming, RandomRoundTripsInRandomPieces) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  Endpoint from{42, 197, 250};  // the sequence wraps at 255
+  std::vector<uint8_t> stream;
+  std::vector<Sent> sent;
+  for (int i = 0; i < 2000; ++i) AppendRandomMessage(rng, &from, &stream, &sent);
+  Parser parser;
+  const std::vector<Sent> got = ParseInPieces(stream, rng, &parser);
+  ASSERT_EQ(got.size(), sent.size());
+  for (size_t i = 0; i < sent.size(); ++i) {
+    EXPECT_EQ(got[i].id, sent[i].id) << i;
+    EXPECT_EQ(got[i].payload, sent[i].payload) << i;
+    EXPECT_EQ(got[i].sequence, sent[i].sequence) << i;
+  }
+  EXPECT_EQ(parser.stats().packets, 2000);
+  EXPECT_EQ(parser.stats().bad(), 0);
+  EXPECT_EQ(parser.stats().garbage_bytes, 0);
+}
+
+TEST(MavlinkFraming, FrameBytesOfAHeartbeat) {
+  Heartbeat hb;
+  hb.type = kMavTypeOnboardController;
+  hb.autopilot = kMavAutopilotInvalid;
+  hb.system_status = kMavStateActive;
+  Endpoint from{1, 197, 7};
+  uint8_t frame[kMaxPacket];
+  const size_t n = Encode(hb, &from, frame);
+  // Wire order: custom_mode (4 bytes, zero), type, autopilot, base_mode,
+  // system_status, mavlink_version; nothing to trim (the version is last).
+  const uint8_t expected_head[] = {0xFD, 9, 0, 0, 7, 1, 197, 0, 0, 0, 0, 0, 0, 0, 18, 8, 0, 4, 3};
+  ASSERT_EQ(n, sizeof(expected_head) + 2);
+  EXPECT_EQ(0, std::memcmp(frame, expected_head, sizeof(expected_head)));
+  uint16_t crc = CrcAccumulate(frame + 1, sizeof(expected_head) - 1, kCrcInit);
+  crc = CrcAccumulate(static_cast<uint8_t>(50), crc);
+  EXPECT_EQ(frame[n - 2], crc & 0xFF);
+  EXPECT_EQ(frame[n - 1], crc >> 8);
+  EXPECT_EQ(from.sequence, 8);
+}
+
+TEST(MavlinkFraming, TrailingZerosAreTrimmedAndReadBackAsZero) {
+  Odometry odo;  // extensions zero, the velocity covariance zero
+  odo.x = 1.5f;
+  Endpoint from;
+  uint8_t frame[kMaxPacket];
+  const size_t n = Encode(odo, &from, frame);
+  // q[0] = 1 is the last non-zero byte: time_usec 8, x y z 12, q[0] 4.
+  EXPECT_EQ(frame[1], 8 + 12 + 4);
+  EXPECT_EQ(n, kHeaderV2 + 24 + 2);
+  Parser parser;
+  int packets = 0;
+  parser.Feed(frame, n, [&](const Packet& p) {
+    ++packets;
+    const Odometry back = p.As<Odometry>();
+    EXPECT_EQ(back.x, 1.5f);
+    EXPECT_EQ(back.q[0], 1.0f);
+    EXPECT_EQ(back.quality, 0);
+    EXPECT_EQ(back.pose_covariance[20], 0.0f);
+  });
+  EXPECT_EQ(packets, 1);
+  // An all-zero payload keeps one byte.
+  GpsGlobalOrigin zero;
+  EXPECT_EQ(Encode(zero, &from, frame), kHeaderV2 + 1 + 2);
+}
+
+TEST(MavlinkFraming, Mavlink1AndSignedPacketsAreRead) {
+  Attitude att;
+  att.time_boot_ms = 1234;
+  att.yaw = 0.5f;
+  uint8_t payload[kMaxPayload];
+  EncodePayload(att, payload);
+  const int length = LayoutOf<Attitude>().base_length;
+  std::vector<uint8_t> v1 = {kMagicV1, static_cast<uint8_t>(length), 9, 1, 1, 30};
+  v1.insert(v1.end(), payload, payload + length);
+  uint16_t crc = CrcAccumulate(v1.data() + 1, v1.size() - 1, kCrcInit);
+  crc = CrcAccumulate(Attitude::kCrcExtra, crc);
+  v1.push_back(crc & 0xFF);
+  v1.push_back(crc >> 8);
+
+  Endpoint from;
+  uint8_t frame[kMaxPacket];
+  const size_t n = Encode(att, &from, frame);
+  // Sign it: the flag changes the CRC (it covers the header), then 13 signature bytes follow.
+  frame[2] = kIncompatSigned;
+  crc = CrcAccumulate(frame + 1, n - 3, kCrcInit);
+  crc = CrcAccumulate(Attitude::kCrcExtra, crc);
+  frame[n - 2] = crc & 0xFF;
+  frame[n - 1] = crc >> 8;
+  std::vector<uint8_t> stream = v1;
+  stream.insert(stream.end(), frame, frame + n);
+  for (int i = 0; i < 13; ++i) stream.push_back(static_cast<uint8_t>(0xA0 + i));
+  stream.insert(stream.end(), v1.begin(), v1.end());
+
+  Parser parser;
+  std::vector<Attitude> got;
+  std::vector<bool> version1;
+  parser.Feed(stream.data(), stream.size(), [&](const Packet& p) {
+    got.push_back(p.As<Attitude>());
+    version1.push_back(p.version1);
+  });
+  ASSERT_EQ(got.size(), 3u);
+  for (const Attitude& a : got) {
+    EXPECT_EQ(a.time_boot_ms, 1234u);
+    EXPECT_EQ(a.yaw, 0.5f);
+  }
+  EXPECT_EQ(version1, (std::vector<bool>{true, false, true}));
+  EXPECT_EQ(parser.stats().signed_packets, 1);
+  EXPECT_EQ(parser.stats().garbage_bytes, 0);
+}
+
+// Damaged streams: every undamaged packet comes out, every damaged one is
+// counted, none is handed out.
+TEST(MavlinkFraming, GarbageBitFlipsAndTruncationsCostOnlyThemselves) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  Endpoint from{1, 1, 0};
+  std::vector<uint8_t> stream;
+  std::vector<Sent> good;
+  int flipped = 0, truncated = 0;
+  long long garbage = 0;
+  for (int i = 0; i < 3000; ++i) {
+    std::vector<uint8_t> one;
+    std::vector<Sent> sent;
+    AppendRandomMessage(rng, &from, &one, &sent);
+    const uint32_t what = RandomIndex(rng, 10);
+    if (what == 0) {  // one bit flipped anywhere after the magic
+      const size_t at = 1 + RandomIndex(rng, static_cast<uint32_t>(one.size() - 1));
+      one[at] ^= static_cast<uint8_t>(1u << RandomIndex(rng, 8));
+      ++flipped;
+    } else if (what == 1) {  // cut short
+      one.resize(1 + RandomIndex(rng, static_cast<uint32_t>(one.size() - 1)));
+      ++truncated;
+    } else {
+      good.push_back(sent[0]);
+    }
+    stream.insert(stream.end(), one.begin(), one.end());
+    if (RandomIndex(rng, 4) == 0) {  // garbage, magic bytes included
+      const uint32_t n = 1 + RandomIndex(rng, 40);
+      for (uint32_t k = 0; k < n; ++k) {
+        const uint32_t r = RandomIndex(rng, 16);
+        stream.push_back(r == 0 ? kMagicV2 : r == 1 ? kMagicV1 : static_cast<uint8_t>(RandomU64(rng)));
+      }
+      garbage += n;
+    }
+  }
+  Parser parser;
+  const std::vector<Sent> got = ParseInPieces(stream, rng, &parser);
+  // A flipped bit or garbage can, with probability ~2^-16 per try, form a
+  // packet with a right CRC; with this seed none does, and a packet lost to
+  // damage would show as a mismatch here.
+  ASSERT_EQ(got.size(), good.size());
+  for (size_t i = 0; i < good.size(); ++i) {
+    EXPECT_EQ(got[i].id, good[i].id) << i;
+    EXPECT_EQ(got[i].payload, good[i].payload) << i;
+  }
+  const ParserStats& s = parser.stats();
+  EXPECT_GE(s.bad_crc + s.unknown_message + s.bad_flags, flipped / 2);
+  EXPECT_GE(s.garbage_bytes, garbage / 2);
+  EXPECT_GT(truncated, 100);
+  EXPECT_GT(flipped, 100);
+}
+
+TEST(MavlinkFraming, UnknownMessagesAreCountedAndSkipped) {
+  uint8_t payload[4] = {1, 2, 3, 4};
+  Endpoint from;
+  uint8_t frame[kMaxPacket];
+  const size_t n = EncodeFrame(9999, 0, payload, 4, &from, frame);
+  Heartbeat hb;
+  uint8_t hb_frame[kMaxPacket];
+  const size_t m = Encode(hb, &from, hb_frame);
+  std::vector<uint8_t> stream(frame, frame + n);
+  stream.insert(stream.end(), hb_frame, hb_frame + m);
+  Parser parser;
+  int heartbeats = 0;
+  parser.Feed(stream.data(), stream.size(), [&](const Packet& p) { heartbeats += p.Is<Heartbeat>(); });
+  EXPECT_EQ(heartbeats, 1);
+  EXPECT_EQ(parser.stats().unknown_message, 1);
+}
+
+TEST(MavlinkFraming, EndOfDatagramDropsAPartialPacket) {
+  Heartbeat hb;
+  Endpoint from;
+  uint8_t frame[kMaxPacket];
+  const size_t n = Encode(hb, &from, frame);
+  Parser parser;
+  int packets = 0;
+  auto count = [&](const Packet&) { ++packets; };
+  parser.Feed(frame, n - 3, count);
+  parser.EndOfDatagram();
+  parser.Feed(frame, n, count);
+  parser.EndOfDatagram();
+  EXPECT_EQ(packets, 1);
+  EXPECT_EQ(parser.stats().truncated, 1);
+}
+
+TEST(MavlinkFraming, RandomBytesNeverCrashAndRarelyMakePackets) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  std::vector<uint8_t> junk(4 << 20);
+  for (uint8_t& b : junk) b = static_cast<uint8_t>(RandomU64(rng));
+  Parser parser;
+  long long packets = 0;
+  parser.Feed(junk.data(), junk.size(), [&](const Packet&) { ++packets; });
+  // 4 MiB of uniform bytes hold ~32k magics; each passes a 16-bit CRC with
+  // probability 2^-16 only if its message id is one of the 11 known of 2^24
+  // (v2) or 256 (v1): far below one packet expected.
+  EXPECT_LE(packets, 1);
+  EXPECT_GT(parser.stats().garbage_bytes, static_cast<long long>(junk.size()) / 2);
+}
+
+}  // namespace
+}  // namespace mavloc::mavlink

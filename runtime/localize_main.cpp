@@ -11,6 +11,7 @@
 #include "common/tile_reader.h"
 #include "runtime/frame_source.h"
 #include "runtime/localizer.h"
+#include "runtime/mavlink/autopilot_link.h"
 #include "runtime/pipeline.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
@@ -22,6 +23,8 @@ constexpr const char* kUsage =
     "                       --out poses.csv [--camera camera.yaml] [--profile FILE]\n"
     "                       [--deterministic] [--threads 1|2] [--budget-ms MS] [--seed N]\n"
     "                       [--max-frames N] [--verbose]\n"
+    "                       [--mavlink udp:HOST:PORT|serial:DEV:BAUD [--mavlink-out odometry|vision|gps]\n"
+    "                        [--mavlink-sysid N] [--mavlink-compid N]]\n"
     "  --flight DIR     DATASET.md flight folder (frames.csv, images/, camera.yaml)\n"
     "  --video FILE     a video file (needs --camera)\n"
     "  --v4l2 DEV       a V4L2 camera, memory-mapped streaming (needs --camera)\n"
@@ -30,6 +33,9 @@ constexpr const char* kUsage =
     "  --deterministic  budget 0 (unlimited): identical output for a fixed seed whatever the timing\n"
     "  --threads, --budget-ms, --seed override the profile\n"
     "  --max-frames N   stop after N frames (live camera)\n"
+    "  --mavlink LINK   send every pose to the autopilot and take its GPS, attitude and rangefinder as the\n"
+    "                   frames' priors (docs/companion.md); --mavlink-out: ODOMETRY (default),\n"
+    "                   VISION_POSITION_ESTIMATE or GPS_INPUT; ids default to the autopilot's system, component 197\n"
     "exit status: 0 done, 1 output could not be written, 2 refused to start (bad arguments, tile, camera, profile)\n";
 
 int Refuse(const std::string& what) {
@@ -46,6 +52,7 @@ int main(int argc, char** argv) {
   int threads = -1;
   double budget_ms = -1;
   long long seed = -1, max_frames = 0;
+  mavlink::AutopilotLinkArgs mavlink_args;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -77,6 +84,10 @@ int main(int argc, char** argv) {
     else if (a == "--budget-ms") budget_ms = number(value());
     else if (a == "--seed") seed = static_cast<long long>(number(value()));
     else if (a == "--max-frames") max_frames = static_cast<long long>(number(value()));
+    else if (a == "--mavlink") mavlink_args.spec = value();
+    else if (a == "--mavlink-out") mavlink_args.output = value();
+    else if (a == "--mavlink-sysid") mavlink_args.system_id = static_cast<int>(number(value()));
+    else if (a == "--mavlink-compid") mavlink_args.component_id = static_cast<int>(number(value()));
     else if (a == "-h" || a == "--help") {
       std::fputs(kUsage, stdout);
       return 0;
@@ -124,6 +135,12 @@ int main(int argc, char** argv) {
     Localizer localizer(*tile, *camera, profile);
     FrontEnd front(*camera, profile, QueryFeatureOptionsForTile(*tile));
     PosesSink sink(out);
+    std::unique_ptr<mavlink::AutopilotLink> autopilot;
+    if (mavlink_args.enabled()) {
+      autopilot = std::make_unique<mavlink::AutopilotLink>(mavlink_args, localizer.geodesy(),
+                                                           profile.max_position_sigma_m, *camera);
+      source = autopilot->WrapSource(std::move(source));
+    }
     std::fprintf(stderr,
                  "mavloc-localize: tile %s (%zu cutouts, %zu features, opened in %.1f ms), %s, "
                  "budget %s, %d thread%s, seed %llu\n",
@@ -135,12 +152,14 @@ int main(int argc, char** argv) {
     po.threads = profile.threads;
     po.ring_slots = profile.ring_slots;
     po.verbose = verbose;
+    po.output = autopilot ? autopilot->output() : nullptr;
     TimingCounters counters;
     std::unique_ptr<TrackingStage> tracking;
     if (profile.tracking)
       tracking = std::make_unique<TrackingStage>(profile, *camera, localizer.undistorted(), localizer.geodesy());
     const PipelineStats stats = RunPipeline(*source, front, localizer, sink, profile, po, &counters, tracking.get());
     sink.Close();
+    if (autopilot) autopilot->Finish();
 
     std::fprintf(stderr, "mavloc-localize: %lld frames in %.2f s ->", stats.frames, stats.wall_s);
     for (int s = 0; s < 8; ++s)

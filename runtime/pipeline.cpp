@@ -35,6 +35,7 @@ class Emitter {
       ++stats_->rows_written;
     else
       ++stats_->write_errors;
+    if (options_.output) options_.output->Publish(frame, record_, tracking_);
     clock.Lap(&times, Stage::kOutput);
     times[Stage::kTotal] = record_.ms;
     counters_->Add(times);

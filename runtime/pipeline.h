@@ -31,6 +31,7 @@
 #include "runtime/frame_source.h"
 #include "runtime/localizer.h"
 #include "runtime/odometry.h"
+#include "runtime/pose_output.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
 
@@ -50,6 +51,7 @@ struct PipelineOptions {
   int ring_slots = 3;
   int max_logged_messages = 10;  // bad-frame messages printed to stderr, then only counted
   bool verbose = false;          // one line per frame on stderr
+  PoseOutput* output = nullptr;  // also gets every row (nullable): the autopilot link
 };
 
 // A recorded source's frame taken by the solver at `now`: its capture time

@@ -268,6 +268,8 @@ class Tracker {
   double yaw_deg() const { return RadToDeg(x_(3)); }
   double scale() const { return x_(4); }
   double mag_bias_deg() const { return RadToDeg(x_(5)); }
+  // World (E, N, U) velocity of the last VO steps, m/s.
+  Vec3 velocity() const { return velocity_m_per_s_; }
   // Variance of the propagated pitch/roll (rad^2) and the horizontal
   // distance flown since they were last taken from a fix (m).
   double tilt_variance() const { return tilt_var_; }

@@ -31,3 +31,5 @@ if(TARGET end_to_end_test)
     endif()
   endforeach()
 endif()
+# The MAVLink link tests: node-mavlink, the stand-in autopilot's programs.
+include(${CMAKE_CURRENT_SOURCE_DIR}/mavlink/node_decoder.cmake)

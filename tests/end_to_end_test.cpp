@@ -21,6 +21,7 @@
 #include "builder/pipeline.h"
 #include "common/dataset_io.h"
 #include "tests/test_util.h"
+#include "tests/tiny_world.h"
 #include "tools/eval_plots.h"
 #include "tools/evaluation.h"
 #include "tools/synth/generator.h"
@@ -30,43 +31,8 @@ namespace fs = std::filesystem;
 namespace mavloc {
 namespace {
 
-// The tiny world and its tile, made once per build of the programs (the
-// marker names the mavloc-synth and mavloc-build binaries' size and time, so
-// a rebuilt generator or builder makes them anew).
-struct World {
-  std::string dataset, tile;
-};
-
-const World& TinyWorld() {
-  static World world;
-  if (!world.tile.empty()) return world;
-  const fs::path dir = fs::path(MAVLOC_BIN_DIR).parent_path() / "test_data" / "end_to_end";
-  fs::create_directories(dir);
-  testing::FileLock lock((dir / "lock").string());
-  std::string key;
-  for (const char* program : {"mavloc-synth", "mavloc-build"}) {
-    const fs::path bin = fs::path(MAVLOC_BIN_DIR) / program;
-    std::error_code ec;
-    key += std::to_string(fs::file_size(bin, ec)) + "_" +
-           std::to_string(fs::last_write_time(bin, ec).time_since_epoch().count()) + "\n";
-  }
-  world.dataset = (dir / "tiny").string();
-  world.tile = (dir / "tiny.mavdb").string();
-  const fs::path marker = dir / "complete";
-  if (!fs::exists(marker) || testing::ReadText(marker.string()) != key) {
-    fs::remove(marker);
-    fs::remove_all(world.dataset);
-    synth::GenerateDataset(synth::PresetByName("tiny"), 1, world.dataset, false);
-    BuildOptions options;  // the product's defaults
-    options.dataset_dir = world.dataset;
-    options.out_path = world.tile;
-    options.work_dir = (dir / "tiny.work").string();
-    options.progress = false;
-    RunBuild(options);
-    testing::WriteText(marker.string(), key);
-  }
-  return world;
-}
+using testing::TinyWorld;
+using testing::World;
 
 // Runs mavloc-localize on the flight; returns the scored metrics (and the
 // rows, if poses is given).

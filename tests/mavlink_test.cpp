@@ -1,8 +1,10 @@
 // Tests of the MAVLink framing (runtime/mavlink/): the CRC, CRC_EXTRA and
 // wire order against the message definitions transcribed here from
 // minimal.xml / standard.xml / common.xml, randomized encode -> parse ->
-// decode round trips in random pieces, trailing-zero truncation, and a
-// parser fed garbage, bit flips, truncated, unknown and signed packets.
+// decode round trips in random pieces, trailing-zero truncation, a parser
+// fed garbage, bit flips, truncated, unknown and signed packets; the world
+// to NED / FRD conversions of poses and covariances (hand-checked cases and
+// random angles) and the quality and GPS time fields.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -10,9 +12,13 @@
 #include <string>
 #include <vector>
 
+#include "common/geodesy.h"
 #include "common/random.h"
 #include "runtime/mavlink/frame.h"
+#include "runtime/mavlink/local_ned.h"
 #include "runtime/mavlink/messages.h"
+#include "runtime/mavlink/publisher.h"
+#include "runtime/mavlink/world_conversion.h"
 #include "tests/test_util.h"
 
 namespace mavloc::mavlink {
@@ -516,6 +522,132 @@ TEST(MavlinkFraming, RandomBytesNeverCrashAndRarelyMakePackets) {
   // (v2) or 256 (v1): far below one packet expected.
   EXPECT_LE(packets, 1);
   EXPECT_GT(parser.stats().garbage_bytes, static_cast<long long>(junk.size()) / 2);
+}
+
+// ---- world (E, N, U; body x right, y forward, z up) -> NED / FRD -----------
+
+// Worked by hand: a body heading grid east (yaw 90), level, with zero
+// convergence. FRD forward = NED east, so the attitude is a +90 deg turn
+// about down: q = (cos 45, 0, 0, sin 45). A point 3 m east, 4 m north and
+// 5 m up of the origin is (4, 3, -5) in NED.
+TEST(MavlinkLocalNed, HandCheckedEastHeading) {
+  const LocalNed origin(Vec3(600000, 200000, 500), 46.9, 7.4, 500, 0.0);
+  const Mat3 world_from_body = WorldFromBody({90, 0, 0});
+  Quat q(origin.NedFromFrd(world_from_body));
+  if (q.w() < 0) q.coeffs() *= -1;
+  const double h = std::sqrt(0.5);
+  EXPECT_NEAR(q.w(), h, 1e-12);
+  EXPECT_NEAR(q.x(), 0, 1e-12);
+  EXPECT_NEAR(q.y(), 0, 1e-12);
+  EXPECT_NEAR(q.z(), h, 1e-12);
+  const Vec3 ned = origin.NedFromWorld(Vec3(600003, 200004, 505));
+  EXPECT_NEAR(ned.x(), 4, 1e-12);
+  EXPECT_NEAR(ned.y(), 3, 1e-12);
+  EXPECT_NEAR(ned.z(), -5, 1e-12);
+  // Nose 10 deg up, heading north: FRD forward = (cos 10, 0, -sin 10) in NED.
+  const Mat3 r = origin.NedFromFrd(WorldFromBody({0, 10, 0}));
+  EXPECT_NEAR(r(0, 0), std::cos(DegToRad(10)), 1e-12);
+  EXPECT_NEAR(r(2, 0), -std::sin(DegToRad(10)), 1e-12);
+  // Right side 20 deg down, heading north: FRD right = (0, cos 20, sin 20) in NED.
+  const Mat3 k = origin.NedFromFrd(WorldFromBody({0, 0, 20}));
+  EXPECT_NEAR(k(1, 1), std::cos(DegToRad(20)), 1e-12);
+  EXPECT_NEAR(k(2, 1), std::sin(DegToRad(20)), 1e-12);
+}
+
+// mavloc's yaw/pitch/roll (Rz(-yaw) Rx(pitch) Ry(roll), ENU/RFU) are the
+// aerospace Z-Y-X angles of NED/FRD: the same numbers come back for random
+// attitudes, the yaw less the convergence.
+TEST(MavlinkLocalNed, RandomAttitudesKeepTheirAngles) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  for (int i = 0; i < 500; ++i) {
+    const YawPitchRoll ypr{RandomUniform(rng, -179, 179), RandomUniform(rng, -80, 80), RandomUniform(rng, -170, 170)};
+    const double convergence = DegToRad(RandomUniform(rng, -2, 2));
+    const LocalNed origin(Vec3::Zero(), 47, 8, 400, convergence);
+    const Vec3 rpy = RollPitchYawFromNedFrd(origin.NedFromFrd(WorldFromBody(ypr)));
+    EXPECT_NEAR(RadToDeg(rpy.x()), ypr.roll_deg, 1e-9);
+    EXPECT_NEAR(RadToDeg(rpy.y()), ypr.pitch_deg, 1e-9);
+    EXPECT_NEAR(WrapDeg180(RadToDeg(rpy.z()) - (ypr.yaw_deg - RadToDeg(convergence))), 0, 1e-9);
+    EXPECT_NEAR(origin.GridFromTrueYawDeg(origin.TrueFromGridYawRad(ypr.yaw_deg)), ypr.yaw_deg, 1e-9);
+    // A world step along the true-north heading is pure NED x.
+    const Vec3 north_world(std::sin(convergence), std::cos(convergence), 0);
+    const Vec3 ned = origin.NedFromWorld(north_world);
+    EXPECT_NEAR(ned.x(), 1, 1e-12);
+    EXPECT_NEAR(ned.y(), 0, 1e-12);
+  }
+}
+
+TEST(MavlinkLocalNed, CovarianceMapsAxesUnitsAndTheUpperTriangle) {
+  const uint64_t seed = TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  uint64_t rng = seed;
+  Eigen::Matrix4d a;
+  for (int i = 0; i < 16; ++i) a(i / 4, i % 4) = RandomUniform(rng, -1, 1);
+  const Mat4 c = a * a.transpose() + Mat4::Identity() * 0.1;  // E, N, U (m), yaw (deg)
+  const double tilt = 3e-4;
+  const Mat6 ned = NedPoseCovariance(c, 0.0, tilt);
+  const double k = DegToRad(1.0);
+  EXPECT_NEAR(ned(0, 0), c(1, 1), 1e-12);      // north = N
+  EXPECT_NEAR(ned(1, 1), c(0, 0), 1e-12);      // east = E
+  EXPECT_NEAR(ned(2, 2), c(2, 2), 1e-12);      // down = -U
+  EXPECT_NEAR(ned(0, 1), c(1, 0), 1e-12);
+  EXPECT_NEAR(ned(0, 2), -c(1, 2), 1e-12);
+  EXPECT_NEAR(ned(2, 5), -c(2, 3) * k, 1e-12);  // m*deg -> m*rad, down = -U
+  EXPECT_NEAR(ned(1, 5), c(0, 3) * k, 1e-12);
+  EXPECT_NEAR(ned(5, 5), c(3, 3) * k * k, 1e-12);
+  EXPECT_EQ(ned(3, 3), tilt);
+  EXPECT_EQ(ned(4, 4), tilt);
+  EXPECT_EQ(ned(3, 5), 0);
+  // With a convergence the horizontal block rotates: trace and determinant stay.
+  const Mat6 turned = NedPoseCovariance(c, DegToRad(0.8), tilt);
+  const Eigen::Matrix2d turned_h = turned.topLeftCorner<2, 2>(), original_h = c.topLeftCorner<2, 2>();
+  EXPECT_NEAR(turned_h.trace(), original_h.trace(), 1e-12);
+  EXPECT_NEAR(turned_h.determinant(), original_h.determinant(), 1e-12);
+  float upper[21];
+  UpperTriangle(ned, upper);
+  int index = 0;
+  for (int i = 0; i < 6; ++i)
+    for (int j = i; j < 6; ++j) EXPECT_EQ(upper[index++], static_cast<float>(ned(i, j))) << i << "," << j;
+  EXPECT_EQ(upper[0], static_cast<float>(ned(0, 0)));
+  EXPECT_EQ(upper[6], static_cast<float>(ned(1, 1)));
+  EXPECT_EQ(upper[11], static_cast<float>(ned(2, 2)));
+  EXPECT_EQ(upper[20], static_cast<float>(ned(5, 5)));
+}
+
+// The LV03 grid's north turns from true north east and west of Bern (the
+// projection's centre): in Zurich, 1.1 deg of longitude east, true north
+// points about 0.8 deg west of grid north; in Bern it is grid north.
+TEST(MavlinkLocalNed, GridConvergenceOfLv03) {
+  const Geodesy geodesy(kCrsLv03);
+  const GeodesyWorldConversion conversion(geodesy);
+  const double bern = RadToDeg(GridConvergenceRad(conversion, 46.9511, 7.4386, 550));
+  const double zurich = RadToDeg(GridConvergenceRad(conversion, 47.3769, 8.5417, 410));
+  EXPECT_NEAR(bern, 0.0, 0.01);
+  EXPECT_GT(zurich, -1.0);
+  EXPECT_LT(zurich, -0.6);
+}
+
+TEST(MavlinkPublisher, QualityFollowsTheLargestPositionSigma) {
+  Mat4 c = Mat4::Zero();
+  c(0, 0) = 0.25;  // 0.5 m east
+  c(1, 1) = 1.0;   // 1 m north: the largest axis
+  c(2, 2) = 0.04;
+  c(3, 3) = 4;
+  EXPECT_EQ(PoseQuality(c, 10), 90);
+  c(1, 1) = 400;  // 20 m: worse than the profile's limit, still "worst", not "failed"
+  EXPECT_EQ(PoseQuality(c, 10), 1);
+  EXPECT_EQ(PoseQuality(Mat4::Zero(), 10), 100);
+}
+
+TEST(MavlinkPublisher, GpsWeekAndMilliseconds) {
+  // 2024-01-01 00:00:00 UTC = UNIX 1704067200: GPS week 2295, Monday 00:00:18 GPS
+  // (the week starts on Sunday; 86400 s + 18 leap seconds into it).
+  uint16_t week = 0;
+  uint32_t ms = 0;
+  GpsWeekTime(1704067200.0, &week, &ms);
+  EXPECT_EQ(week, 2295);
+  EXPECT_EQ(ms, 86418000u);
 }
 
 }  // namespace

@@ -16,6 +16,9 @@ PACKAGES=(
   openimageio-tools libproj-dev proj-bin proj-data libv4l-dev libgtest-dev libbenchmark-dev
 )
 if [ "$BENCH_PEERS" = 1 ]; then PACKAGES+=(libopengv-dev colmap); fi
+# node and npm run the independent MAVLink decoder of the tests (node-mavlink,
+# tests/mavlink/); any node install that provides both will do.
+if ! command -v node >/dev/null || ! command -v npm >/dev/null; then PACKAGES+=(nodejs npm); fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

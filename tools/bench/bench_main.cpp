@@ -9,6 +9,7 @@
 //   builder  builder time per panorama and per stage, tile size per cutout
 //   compare  flights scored side by side (mavloc vs the seed pipeline vs
 //            COLMAP) with the ratios and targets
+//   mavlink  pose known -> ODOMETRY on the wire (UDP loopback) against a bare datagram
 //
 // Run pinned to the 2 cores: taskset -c 0,1 build-bench/bin/mavloc-bench ...
 #include <cstdio>
@@ -28,6 +29,7 @@ constexpr const char* kUsage =
     "  builder --work WORKDIR [--db TILE]\n"
     "  compare --dataset DATASET --flight ID --method NAME=POSES.csv[@MS_PER_FRAME] ...\n"
     "          [--reference NAME] [--note NAME=TEXT] [--cpu NAME=MS_PER_FRAME] [--common-frames]\n"
+    "  mavlink [--frames N] [--rate HZ]\n"
     "Every subcommand prints a markdown table and writes it to DIR/<subcommand>.md with --out DIR.\n"
     "Pin to the 2 cores: taskset -c 0,1 mavloc-bench ...\n";
 
@@ -46,6 +48,7 @@ int main(int argc, char** argv) {
     if (sub == "runtime") return RunRuntime(args);
     if (sub == "builder") return RunBuilder(args);
     if (sub == "compare") return RunCompare(args);
+    if (sub == "mavlink") return RunMavlink(args);
     std::fprintf(stderr, "mavloc-bench: unknown subcommand '%s'\n%s", sub.c_str(), kUsage);
     return 2;
   } catch (const mavloc::InputError& e) {

@@ -66,5 +66,6 @@ int RunSolvers(const Args& args);
 int RunRuntime(const Args& args);
 int RunBuilder(const Args& args);
 int RunCompare(const Args& args);
+int RunMavlink(const Args& args);  // bench_mavlink.cpp
 
 }  // namespace mavloc::bench

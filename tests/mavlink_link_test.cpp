@@ -147,9 +147,9 @@ class StandInAutopilot {
         continue;
       }
       const Clock::time_point now = Clock::now();
-      // The flight starts 1 s after the first HEARTBEAT heard, so that samples before the first frame exist.
-      const double t = priors_.t_s.front() - 1.0 + std::chrono::duration<double>(now - start).count();
-      const uint32_t boot_ms = static_cast<uint32_t>(std::llround(std::max(0.0, t) * 1000));
+      // The autopilot's time since boot is the flight's time; the flight starts at the first HEARTBEAT heard.
+      const double t = priors_.t_s.front() + std::chrono::duration<double>(now - start).count();
+      const uint32_t boot_ms = static_cast<uint32_t>(std::llround(t * 1000));
       if (now >= next_hb) {
         next_hb += std::chrono::milliseconds(1000);
         Heartbeat hb;
@@ -213,7 +213,7 @@ class StandInAutopilot {
     const uint32_t n = 1 + RandomIndex(rng_, 64);
     for (uint32_t i = 0; i < n; ++i) junk[i] = static_cast<uint8_t>(RandomU64(rng_));
     SendBytes(junk, n);
-    if (elapsed_s > 1.0 + fuzz_.flood_s) return;
+    if (elapsed_s > fuzz_.flood_s) return;
     long long budget = static_cast<long long>(fuzz_.flood_bytes_per_s / 1000.0);
     while (budget > 0) {
       const size_t k = static_cast<size_t>(std::min<long long>(budget, sizeof junk));
@@ -265,14 +265,14 @@ std::string FlightWithoutPriors(const std::string& flight_dir, const testing::Sc
   return dir;
 }
 
-struct Run {
+struct LocalizeRun {
   std::string poses, log;
   std::vector<PoseRecord> rows;
 };
 
-Run Localize(const testing::World& world, const std::string& flight_dir, const std::string& extra,
+LocalizeRun Localize(const testing::World& world, const std::string& flight_dir, const std::string& extra,
              const testing::ScratchDir& scratch, const std::string& tag) {
-  Run run;
+  LocalizeRun run;
   run.poses = scratch.File(tag + ".poses.csv");
   run.log = scratch.File(tag + ".log");
   const std::string cmd = (fs::path(MAVLOC_BIN_DIR) / "mavloc-localize").string() + " --db " + world.tile +
@@ -283,7 +283,7 @@ Run Localize(const testing::World& world, const std::string& flight_dir, const s
   return run;
 }
 
-FlightMetrics Score(const testing::World& world, const Run& run) {
+FlightMetrics Score(const testing::World& world, const LocalizeRun& run) {
   return EvaluateFlight(ReadFrameTruth(world.dataset + "/groundtruth/flights/flight_00.csv"), run.rows, run.poses);
 }
 
@@ -292,7 +292,7 @@ std::string Link(const StandInAutopilot& autopilot) {
 }
 
 // Runs the independent decoder on a capture; returns its output, expects exit 0.
-void CheckWithNodeMavlink(const std::vector<uint8_t>& capture, const Run& run, const std::string& mode,
+void CheckWithNodeMavlink(const std::vector<uint8_t>& capture, const LocalizeRun& run, const std::string& mode,
                           const testing::ScratchDir& scratch) {
   const std::string path = scratch.File(mode + ".capture");
   std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(capture.data()),
@@ -320,12 +320,12 @@ const std::string& FlightDir() {
   return dir;
 }
 
-const Run& ReferenceRun(const testing::ScratchDir& scratch) {
-  static const Run run = Localize(testing::TinyWorld(), FlightDir(), "", scratch, "reference");
+const LocalizeRun& ReferenceRun(const testing::ScratchDir& scratch) {
+  static const LocalizeRun run = Localize(testing::TinyWorld(), FlightDir(), "", scratch, "reference");
   return run;
 }
 
-class MavlinkLink : public ::testing::Test {
+class AutopilotLinkTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() { scratch_ = new testing::ScratchDir("mavlink_link"); }
   static void TearDownTestSuite() {
@@ -334,18 +334,18 @@ class MavlinkLink : public ::testing::Test {
   }
   static testing::ScratchDir* scratch_;
 };
-testing::ScratchDir* MavlinkLink::scratch_ = nullptr;
+testing::ScratchDir* AutopilotLinkTest::scratch_ = nullptr;
 
-TEST_F(MavlinkLink, AutopilotPriorsGiveTheRecallOfFramesCsvAndDecodeIndependently) {
+TEST_F(AutopilotLinkTest, AutopilotPriorsGiveTheRecallOfFramesCsvAndDecodeIndependently) {
   const testing::World& world = testing::TinyWorld();
-  const Run& reference = ReferenceRun(*scratch_);
+  const LocalizeRun& reference = ReferenceRun(*scratch_);
   const FlightPriors priors = ReadFlightPriors(world.dataset, "flight_00");
   ASSERT_GE(priors.t_s.size(), 10u);
   const std::string bare = FlightWithoutPriors(FlightDir(), *scratch_);
 
-  const Run without = Localize(world, bare, "", *scratch_, "no_priors");
+  const LocalizeRun without = Localize(world, bare, "", *scratch_, "no_priors");
   StandInAutopilot autopilot(priors, Fuzz{}, testing::TestSeed());
-  const Run linked = Localize(world, bare, Link(autopilot), *scratch_, "linked");
+  const LocalizeRun linked = Localize(world, bare, Link(autopilot), *scratch_, "linked");
 
   const FlightMetrics ref = Score(world, reference);
   const FlightMetrics got = Score(world, linked);
@@ -365,24 +365,24 @@ TEST_F(MavlinkLink, AutopilotPriorsGiveTheRecallOfFramesCsvAndDecodeIndependentl
   CheckWithNodeMavlink(autopilot.capture(), linked, "odometry", *scratch_);
 }
 
-TEST_F(MavlinkLink, VisionAndGpsInputDecodeIndependently) {
+TEST_F(AutopilotLinkTest, VisionAndGpsInputDecodeIndependently) {
   const testing::World& world = testing::TinyWorld();
   const FlightPriors priors = ReadFlightPriors(world.dataset, "flight_00");
   for (const std::string mode : {"vision", "gps"}) {
     StandInAutopilot autopilot(priors, Fuzz{}, testing::TestSeed());
-    const Run run = Localize(world, FlightDir(), Link(autopilot) + " --mavlink-out " + mode, *scratch_, mode);
+    const LocalizeRun run = Localize(world, FlightDir(), Link(autopilot) + " --mavlink-out " + mode, *scratch_, mode);
     CheckWithNodeMavlink(autopilot.capture(), run, mode, *scratch_);
   }
 }
 
-TEST_F(MavlinkLink, JunkOnTheLinkLeavesThePosesUnchanged) {
+TEST_F(AutopilotLinkTest, JunkOnTheLinkLeavesThePosesUnchanged) {
   const testing::World& world = testing::TinyWorld();
-  const Run& reference = ReferenceRun(*scratch_);
+  const LocalizeRun& reference = ReferenceRun(*scratch_);
   const FlightPriors priors = ReadFlightPriors(world.dataset, "flight_00");
   Fuzz fuzz;
   fuzz.enabled = true;
   StandInAutopilot autopilot(priors, fuzz, testing::TestSeed());
-  const Run fuzzed = Localize(world, FlightDir(), Link(autopilot), *scratch_, "fuzzed");
+  const LocalizeRun fuzzed = Localize(world, FlightDir(), Link(autopilot), *scratch_, "fuzzed");
   ASSERT_EQ(fuzzed.rows.size(), reference.rows.size());
   for (size_t i = 0; i < reference.rows.size(); ++i)
     EXPECT_EQ(PoseColumns(fuzzed.rows[i]), PoseColumns(reference.rows[i])) << i;

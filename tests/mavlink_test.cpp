@@ -7,19 +7,34 @@
 // random angles) and the quality and GPS time fields.
 #include <gtest/gtest.h>
 
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <chrono>
 #include <cstring>
+#include <thread>
 #include <string>
 #include <vector>
 
+#include "common/error.h"
 #include "common/geodesy.h"
 #include "common/random.h"
+#include "runtime/localizer.h"
 #include "runtime/mavlink/frame.h"
+#include "runtime/mavlink/link.h"
 #include "runtime/mavlink/local_ned.h"
 #include "runtime/mavlink/messages.h"
 #include "runtime/mavlink/publisher.h"
 #include "runtime/mavlink/world_conversion.h"
 #include "tests/test_util.h"
+
+// The counting allocator of this test binary (replaces global operator new).
+#include "common/counting_allocator.h"
 
 namespace mavloc::mavlink {
 namespace {
@@ -648,6 +663,273 @@ TEST(MavlinkPublisher, GpsWeekAndMilliseconds) {
   GpsWeekTime(1704067200.0, &week, &ms);
   EXPECT_EQ(week, 2295);
   EXPECT_EQ(ms, 86418000u);
+}
+
+// ---- the link over UDP on 127.0.0.1 ---------------------------------------------
+
+// A stand-in autopilot: a socket that learns the link's address from its
+// HEARTBEAT and sends packets back.
+class LoopbackPeer {
+ public:
+  LoopbackPeer() {
+    fd_ = ::socket(AF_INET, SOCK_DGRAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    EXPECT_EQ(::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+    socklen_t n = sizeof a;
+    ::getsockname(fd_, reinterpret_cast<sockaddr*>(&a), &n);
+    port_ = ntohs(a.sin_port);
+  }
+  ~LoopbackPeer() { ::close(fd_); }
+  std::string Spec() const { return "udp:127.0.0.1:" + std::to_string(port_); }
+
+  // Waits up to timeout_ms for datagrams; feeds them to the parser; the
+  // first one tells where the link is.
+  void Receive(int timeout_ms, std::vector<Sent>* got) {
+    pollfd p{fd_, POLLIN, 0};
+    uint8_t buffer[2048];
+    while (::poll(&p, 1, timeout_ms) > 0) {
+      sockaddr_in from{};
+      socklen_t n = sizeof from;
+      const ssize_t k = ::recvfrom(fd_, buffer, sizeof buffer, 0, reinterpret_cast<sockaddr*>(&from), &n);
+      if (k <= 0) break;
+      link_ = from;
+      known_ = true;
+      parser_.Feed(buffer, static_cast<size_t>(k), [&](const Packet& pk) {
+        if (got) got->push_back({pk.message_id, DecodedFullPayload(pk), pk.sequence});
+      });
+      timeout_ms = 50;
+    }
+  }
+  template <class M> void Send(const M& m) {
+    ASSERT_TRUE(known_);
+    uint8_t frame[kMaxPacket];
+    const size_t n = Encode(m, &endpoint_, frame);
+    ASSERT_EQ(::sendto(fd_, frame, n, 0, reinterpret_cast<const sockaddr*>(&link_), sizeof link_),
+              static_cast<ssize_t>(n));
+  }
+  Endpoint endpoint_{9, 1, 0};
+
+ private:
+  int fd_ = -1, port_ = 0;
+  bool known_ = false;
+  sockaddr_in link_{};
+  Parser parser_;
+};
+
+// Polls until the link's reader thread has handled what was sent (at most 5 s).
+template <class F> void WaitUntil(F done) {
+  for (int i = 0; i < 500 && !done(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_TRUE(done());
+}
+
+TEST(MavlinkLinkPriors, PairedByTheAutopilotClockAndReset) {
+  LoopbackPeer autopilot;
+  MavlinkLink link(OpenTransport(autopilot.Spec()), LinkOptions{});
+  link.Start();
+  autopilot.Receive(3000, nullptr);  // the link's first HEARTBEAT
+  Heartbeat hb;
+  hb.type = 2;        // quadrotor
+  hb.autopilot = 12;  // PX4
+  autopilot.Send(hb);
+  auto attitude = [&](double t, double yaw) {
+    Attitude a;
+    a.time_boot_ms = static_cast<uint32_t>(std::lround(t * 1000));
+    a.yaw = static_cast<float>(yaw);
+    autopilot.Send(a);
+  };
+  auto gps = [&](double t, double lat) {
+    GpsRawInt g;
+    g.time_usec = static_cast<uint64_t>(std::llround(t * 1e6));
+    g.fix_type = kGpsFixType3d;
+    g.lat = static_cast<int32_t>(std::lround(lat * 1e7));
+    g.lon = 85000000;
+    g.alt = 450000;
+    autopilot.Send(g);
+  };
+  // Yaw across +-pi: the interpolation takes the short way.
+  attitude(10.0, 3.0);
+  attitude(10.1, -3.0);
+  gps(10.0, 47.0);
+  gps(10.2, 47.0001);
+  DistanceSensor d;
+  d.time_boot_ms = 10040;
+  d.min_distance = 20;
+  d.max_distance = 4000;
+  d.current_distance = 1234;
+  d.orientation = kMavSensorRotationPitch270;
+  autopilot.Send(d);
+  d.time_boot_ms = 10060;
+  d.orientation = 0;  // facing forward: not a height
+  d.current_distance = 99;
+  autopilot.Send(d);
+  attitude(10.3, 0.0);  // the clock passes 10.05
+  WaitUntil([&] { return link.counters().attitude_in == 3 && link.counters().distance_in == 2; });
+
+  const AutopilotPriors p = link.PriorsAt(10.05, 2.0);
+  ASSERT_TRUE(p.true_yaw_rad.has_value());
+  const double short_way = 3.0 + 0.5 * (2 * kPi - 6.0);
+  EXPECT_NEAR(std::remainder(*p.true_yaw_rad - short_way, 2 * kPi), 0, 1e-6);
+  ASSERT_TRUE(p.lat_deg && p.lon_deg && p.alt_m);
+  EXPECT_NEAR(*p.lat_deg, 47.000025, 1e-7);
+  EXPECT_NEAR(*p.alt_m, 450.0, 1e-9);
+  ASSERT_TRUE(p.agl_m.has_value());
+  EXPECT_NEAR(*p.agl_m, 12.34, 1e-9);
+  EXPECT_EQ(link.autopilot_system_id(), 9);
+  const std::optional<double> t = link.AutopilotTimeOf(SteadyClock::now());
+  ASSERT_TRUE(t.has_value());
+  EXPECT_GT(*t, 10.2);  // the last stamp arrived before now
+
+  // Too far from every sample: no prior.
+  const AutopilotPriors far = link.PriorsAt(30.0, 0.0);
+  EXPECT_FALSE(far.true_yaw_rad || far.lat_deg || far.agl_m);
+
+  // The autopilot reboots: its old samples are forgotten.
+  attitude(0.5, 1.0);
+  WaitUntil([&] { return link.counters().attitude_in == 4; });
+  const AutopilotPriors after = link.PriorsAt(10.05, 0.0);
+  EXPECT_FALSE(after.true_yaw_rad || after.lat_deg);
+  link.Stop();
+  EXPECT_EQ(link.counters().reboots, 1);
+  EXPECT_EQ(link.counters().attitude_in, 4);
+  EXPECT_EQ(link.parser_stats().bad(), 0);
+}
+
+PoseRecord RecordAt(long long k, const Vec3& position, const Geodesy& geodesy) {
+  PoseRecord r;
+  r.frame_id = k;
+  r.t_s = 0.1 * static_cast<double>(k);
+  r.status = PoseStatus::kOk;
+  r.source = PoseSource::kGlobal;
+  r.has_pose = true;
+  r.world_from_cam.position = position;
+  r.world_from_cam.world_from_cam = WorldFromCamFromBody(WorldFromBody({40, 3, -2}));
+  const Vec3 wgs = geodesy.Wgs84FromWorld(position);
+  r.lat_deg = wgs.x();
+  r.lon_deg = wgs.y();
+  r.yaw_deg = 40;
+  r.covariance = Mat4::Identity() * 0.09;
+  r.covariance(3, 3) = 1.0;
+  return r;
+}
+
+TEST(MavlinkPublisher, OdometryFromPosesWithoutAllocating) {
+  const Geodesy geodesy(kCrsLv03);
+  const GeodesyWorldConversion conversion(geodesy);
+  LoopbackPeer autopilot;
+  MavlinkLink link(OpenTransport(autopilot.Spec()), LinkOptions{});
+  PosePublisher publisher(link, conversion, PublisherOptions{});
+  link.Start();
+  const Vec3 start(683000, 248000, 440);
+  std::vector<PoseRecord> records;
+  for (int k = 0; k < 60; ++k) records.push_back(RecordAt(k, start + Vec3(0.1 * k, 0.05 * k, 0), geodesy));
+  records[40].world_from_cam.position += Vec3(50, 0, 0);  // a jump: the reset counter rises
+  PreparedFrame frame(16);
+  for (int k = 0; k < 60; ++k) {
+    if (k == 5) counting_allocator::Start();
+    frame.frame_id = k;
+    frame.t_s = records[static_cast<size_t>(k)].t_s;
+    frame.captured = SteadyClock::now();
+    publisher.Publish(frame, records[static_cast<size_t>(k)], nullptr);
+  }
+  const long long allocations = counting_allocator::Stop();
+  EXPECT_EQ(allocations, 0);
+  std::vector<Sent> got;
+  autopilot.Receive(1000, &got);
+  link.Stop();
+
+  std::vector<Odometry> odometry;
+  int origins = 0;
+  for (const Sent& s : got) {
+    if (s.id == Odometry::kId) {
+      Odometry o;
+      DecodePayload(s.payload.data(), static_cast<int>(s.payload.size()), &o);
+      odometry.push_back(o);
+    }
+    if (s.id == SetGpsGlobalOrigin::kId) {
+      SetGpsGlobalOrigin o;
+      DecodePayload(s.payload.data(), static_cast<int>(s.payload.size()), &o);
+      EXPECT_EQ(o.latitude, static_cast<int32_t>(std::llround(records[0].lat_deg * 1e7)));
+      EXPECT_EQ(o.altitude, 440000);
+      ++origins;
+    }
+  }
+  EXPECT_GE(origins, 1);
+  ASSERT_EQ(odometry.size(), 60u);
+  ASSERT_TRUE(publisher.origin().has_value());
+  const LocalNed& origin = *publisher.origin();
+  EXPECT_NEAR(RadToDeg(origin.convergence_rad), -0.81, 0.05);  // Zurich
+  for (int k = 0; k < 60; ++k) {
+    const Odometry& o = odometry[static_cast<size_t>(k)];
+    const Vec3 ned = origin.NedFromWorld(records[static_cast<size_t>(k)].world_from_cam.position);
+    EXPECT_NEAR(o.x, ned.x(), 1e-4);
+    EXPECT_NEAR(o.y, ned.y(), 1e-4);
+    EXPECT_NEAR(o.z, ned.z(), 1e-4);
+    EXPECT_EQ(o.time_usec, static_cast<uint64_t>(std::llround(records[static_cast<size_t>(k)].t_s * 1e6)));
+    EXPECT_EQ(o.frame_id, kMavFrameLocalFrd);
+    EXPECT_EQ(o.child_frame_id, kMavFrameBodyFrd);
+    EXPECT_EQ(o.estimator_type, kMavEstimatorTypeVision);
+    EXPECT_EQ(o.quality, 97);  // 0.3 m of 10 m
+    EXPECT_NEAR(o.pose_covariance[0], 0.09, 1e-7);
+    EXPECT_NEAR(o.pose_covariance[20], DegToRad(1) * DegToRad(1), 1e-9);
+    EXPECT_TRUE(std::isnan(o.velocity_covariance[0]));  // no tracker, no velocity
+    const Vec3 rpy = RollPitchYawFromNedFrd(RotationFromQuaternion(o.q[0], o.q[1], o.q[2], o.q[3]));
+    EXPECT_NEAR(RadToDeg(rpy.z()), 40 - RadToDeg(origin.convergence_rad), 1e-3);
+    EXPECT_NEAR(RadToDeg(rpy.y()), 3, 1e-3);
+    EXPECT_NEAR(RadToDeg(rpy.x()), -2, 1e-3);
+    // The jump at 40 and the jump back at 41 each count.
+    EXPECT_EQ(o.reset_counter, k < 40 ? 0 : k == 40 ? 1 : 2) << k;
+  }
+}
+
+// ---- transports ------------------------------------------------------------------
+
+TEST(MavlinkTransport, BadSpecsAreRefusedWithTheirReason) {
+  for (const char* spec : {"udp:127.0.0.1", "udp::14550", "udp:127.0.0.1:99999", "tcp:127.0.0.1:5760",
+                           "serial:/dev/ttyUSB0", "serial:/dev/ttyUSB0:12345", "serial:/nonexistent/tty:115200",
+                           "udp:no-such-host.invalid:14550", "nonsense"}) {
+    SCOPED_TRACE(spec);
+    EXPECT_THROW(OpenTransport(spec), InputError);
+  }
+}
+
+// The serial transport on a pseudo-terminal: 8N1 raw, bytes both ways.
+TEST(MavlinkTransport, SerialRoundTripOnAPseudoTerminal) {
+  const int master = ::posix_openpt(O_RDWR | O_NOCTTY);
+  ASSERT_GE(master, 0);
+  ASSERT_EQ(::grantpt(master), 0);
+  ASSERT_EQ(::unlockpt(master), 0);
+  const std::string slave = ::ptsname(master);
+  std::unique_ptr<Transport> serial = OpenTransport("serial:" + slave + ":921600");
+  EXPECT_FALSE(serial->datagrams());
+  Heartbeat hb;
+  hb.type = kMavTypeOnboardController;
+  Endpoint from;
+  uint8_t frame[kMaxPacket];
+  const size_t n = Encode(hb, &from, frame);
+  ASSERT_TRUE(serial->Send(frame, n));
+  uint8_t got[64];
+  size_t have = 0;
+  pollfd p{master, POLLIN, 0};
+  while (have < n && ::poll(&p, 1, 2000) > 0) {
+    const ssize_t k = ::read(master, got + have, sizeof got - have);
+    if (k <= 0) break;
+    have += static_cast<size_t>(k);
+  }
+  ASSERT_EQ(have, n);
+  EXPECT_EQ(0, std::memcmp(got, frame, n));  // raw: no byte translated
+  ASSERT_EQ(::write(master, frame, n), static_cast<ssize_t>(n));
+  Parser parser;
+  int heartbeats = 0;
+  for (int i = 0; i < 100 && heartbeats == 0; ++i) {
+    uint8_t buffer[256];
+    const long k = serial->Receive(buffer, sizeof buffer, 20);
+    ASSERT_GE(k, 0);
+    parser.Feed(buffer, static_cast<size_t>(k), [&](const Packet& pk) { heartbeats += pk.Is<Heartbeat>(); });
+  }
+  EXPECT_EQ(heartbeats, 1);
+  ::close(master);
 }
 
 }  // namespace

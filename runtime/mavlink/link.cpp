@@ -268,7 +268,7 @@ void MavlinkLink::Handle(const Packet& p, SteadyClock::time_point now) {
     ++counters_.gps_in;
     if (g.fix_type < kGpsFixType2d) return;
     double t_s;
-    if (static_cast<double>(g.time_usec) < kUnixEpochThresholdUs && g.time_usec > 0) {
+    if (static_cast<double>(g.time_usec) < kUnixEpochThresholdUs) {
       t_s = 1e-6 * static_cast<double>(g.time_usec);
       StampClock(t_s, now);
     } else if (clock_known_) {

@@ -109,8 +109,11 @@ void PosePublisher::Publish(const PreparedFrame& frame, const PoseRecord& record
     velocity_variance = velocity_ned.squaredNorm() * relative_scale_variance + kVelocitySigmaFloor * kVelocitySigmaFloor;
   }
 
-  const bool new_track = tracking && tracking->last_had_fix() && tracking->last_fix_decision() == FixDecision::kInitialised;
+  // A track started again after one was lost (the first start is no reset).
+  const bool new_track = had_track_ && tracking && tracking->last_had_fix() &&
+                         tracking->last_fix_decision() == FixDecision::kInitialised;
   if (origin_changed || Jumped(record, ned, covariance, new_track)) ++reset_counter_;
+  if (tracker) had_track_ = true;
 
   switch (link_.options().output) {
     case OutputKind::kOdometry: SendOdometry(record, ned, ned_from_frd, covariance, velocity_ned, velocity_variance); break;

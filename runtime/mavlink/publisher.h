@@ -10,7 +10,7 @@
 // by more than origin_match_m replaces it (and counts as a reset).
 //
 // reset_counter (ODOMETRY, VISION_POSITION_ESTIMATE) goes up when the
-// pose jumps: the tracker started a new track after poses were sent, the
+// pose jumps: the tracker started a new track after losing one, the
 // origin changed, or the position moved from the previous pose's
 // (predicted with its velocity) by more than the 3-dof 3-sigma gate of both
 // covariances.
@@ -63,6 +63,7 @@ class PosePublisher : public PoseOutput {
   PublisherOptions options_;
   std::optional<LocalNed> origin_;
   bool origin_from_autopilot_ = false;
+  bool had_track_ = false;  // the tracker has tracked during this run
   uint8_t reset_counter_ = 0;
   long long published_ = 0;
   // The previous pose sent, for the jump test.

@@ -6,8 +6,8 @@ find_program(MAVLOC_NPM npm REQUIRED)
 find_program(MAVLOC_NODE node REQUIRED)
 set(MAVLOC_NODE_DIR ${CMAKE_BINARY_DIR}/node_mavlink)
 set(MAVLOC_NODE_STAMP ${MAVLOC_NODE_DIR}/node_modules/.package-lock.json)
+file(MAKE_DIRECTORY ${MAVLOC_NODE_DIR})
 add_custom_command(OUTPUT ${MAVLOC_NODE_STAMP}
-  COMMAND ${CMAKE_COMMAND} -E make_directory ${MAVLOC_NODE_DIR}
   COMMAND ${CMAKE_COMMAND} -E copy ${CMAKE_CURRENT_LIST_DIR}/package.json ${CMAKE_CURRENT_LIST_DIR}/package-lock.json
           ${MAVLOC_NODE_DIR}
   COMMAND ${MAVLOC_NPM} ci --no-audit --no-fund --loglevel=error

@@ -15,6 +15,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cstring>
 #include <thread>
@@ -29,6 +30,7 @@
 #include "runtime/mavlink/link.h"
 #include "runtime/mavlink/local_ned.h"
 #include "runtime/mavlink/messages.h"
+#include "runtime/mavlink/prior_source.h"
 #include "runtime/mavlink/publisher.h"
 #include "runtime/mavlink/world_conversion.h"
 #include "tests/test_util.h"
@@ -794,6 +796,85 @@ TEST(MavlinkLinkPriors, PairedByTheAutopilotClockAndReset) {
   EXPECT_EQ(link.counters().reboots, 1);
   EXPECT_EQ(link.counters().attitude_in, 4);
   EXPECT_EQ(link.parser_stats().bad(), 0);
+}
+
+// A live camera without a log: frames stamped when they are read; every
+// second frame already has a heading (from a log), which the link must keep.
+class FakeLiveSource : public FrameSource {
+ public:
+  FrameRead Next(Frame* frame) override {
+    frame->frame_id = next_;
+    frame->t_s = 0.1 * static_cast<double>(next_);
+    frame->captured = SteadyClock::now();
+    frame->gps_lat_deg.reset();
+    frame->gps_lon_deg.reset();
+    frame->gps_height_m.reset();
+    frame->agl_m.reset();
+    frame->mag_yaw_deg.reset();
+    if (next_ % 2 == 1) frame->mag_yaw_deg = 123.0;
+    ++next_;
+    return FrameRead::kFrame;
+  }
+  std::string Describe() const override { return "fake live camera"; }
+  bool live() const override { return true; }
+
+ private:
+  long long next_ = 0;
+};
+
+TEST(MavlinkPriorSource, LiveFramesTakeTheSamplesOfTheirCaptureTime) {
+  const Geodesy geodesy(kCrsLv03);
+  const GeodesyWorldConversion conversion(geodesy);
+  LoopbackPeer autopilot;
+  MavlinkLink link(OpenTransport(autopilot.Spec()), LinkOptions{});
+  link.Start();
+  autopilot.Receive(3000, nullptr);
+  LinkPriorSource source(std::make_unique<FakeLiveSource>(), link, conversion);
+  // The autopilot has been up 100 s; its heading turns at 0.5 rad/s, its
+  // GPS stands still in Zurich; ATTITUDE and GPS_RAW_INT at 50 Hz.
+  const SteadyClock::time_point start = SteadyClock::now();
+  auto boot_s = [&](SteadyClock::time_point t) { return 100.0 + std::chrono::duration<double>(t - start).count(); };
+  std::atomic<bool> stop{false};
+  std::thread stream([&] {
+    while (!stop) {
+      const double t = boot_s(SteadyClock::now());
+      Attitude a;
+      a.time_boot_ms = static_cast<uint32_t>(std::lround(t * 1000));
+      a.yaw = static_cast<float>(0.5 * (t - 100.0));
+      autopilot.Send(a);
+      GpsRawInt g;
+      g.time_usec = static_cast<uint64_t>(std::llround(t * 1e6));
+      g.fix_type = kGpsFixType3d;
+      g.lat = 473769000;
+      g.lon = 85417000;
+      g.alt = 410000;
+      autopilot.Send(g);
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const double convergence_deg = RadToDeg(GridConvergenceRad(conversion, 47.3769, 8.5417, 410));
+  Frame frame;
+  for (int k = 0; k < 6; ++k) {
+    ASSERT_EQ(source.Next(&frame), FrameRead::kFrame);
+    ASSERT_TRUE(frame.gps_lat_deg && frame.mag_yaw_deg) << k;
+    EXPECT_NEAR(*frame.gps_lat_deg, 47.3769, 1e-7);
+    EXPECT_NEAR(*frame.gps_height_m, 410.0, 1e-9);
+    if (k % 2 == 1) {
+      EXPECT_EQ(*frame.mag_yaw_deg, 123.0);  // the frame's own value is kept
+    } else {
+      // The heading at the capture time (grid north), within the link's latency at 0.5 rad/s.
+      const double expected = RadToDeg(0.5 * (boot_s(frame.captured) - 100.0)) + convergence_deg;
+      EXPECT_NEAR(WrapDeg180(*frame.mag_yaw_deg - expected), 0, 2.0) << k;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  stop = true;
+  stream.join();
+  link.Stop();
+  EXPECT_EQ(source.counters().frames, 6);
+  EXPECT_EQ(source.counters().gps, 6);
+  EXPECT_EQ(source.counters().yaw, 3);
 }
 
 PoseRecord RecordAt(long long k, const Vec3& position, const Geodesy& geodesy) {

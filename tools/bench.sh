@@ -94,6 +94,10 @@ if [ "$SOLVERS" = 1 ]; then
   { echo "trials=$TRIALS"; echo "date_utc=$(date -u +%Y-%m-%dT%H:%M:%SZ)"; echo "load_at_start=$LOAD_START"; } \
     >"$OUT/tables_solvers/run.txt"
 fi
+echo "bench: mavlink (pose known -> ODOMETRY on the wire)"
+mkdir -p "$OUT/tables_mavlink"
+"${PIN[@]}" "$BIN/mavloc-bench" mavlink --out "$OUT/tables_mavlink" >/dev/null 2>&1
+{ echo "date_utc=$(date -u +%Y-%m-%dT%H:%M:%SZ)"; echo "load_at_start=$LOAD_START"; } >"$OUT/tables_mavlink/run.txt"
 echo "bench: runtime on $PRESET/$FLIGHT"
 "${PIN[@]}" "$BIN/mavloc-bench" runtime --db "$TILE" --flight "$DATA/flights/$FLIGHT" --dataset "$DATA" --out "$TABLES" \
   --repeats "${REPEATS:-1}" >/dev/null
@@ -218,6 +222,14 @@ HEAD
     echo "Rerun: \`$RUN_PIN build-bench/bin/mavloc-bench solvers --trials $(sed -n 's/^trials=//p' "$OUT/tables_solvers/run.txt") --out out/bench/tables_solvers\`"
     echo
     cat "$OUT/tables_solvers/solvers.md"
+  fi
+  if [ -f "$OUT/tables_mavlink/mavlink.md" ]; then
+    echo
+    echo "## MAVLink link ($(sed -n 's/^date_utc=//p' "$OUT/tables_mavlink/run.txt"), load average at start $(sed -n 's/^load_at_start=//p' "$OUT/tables_mavlink/run.txt"))"
+    echo
+    echo "Rerun: \`$RUN_PIN build-bench/bin/mavloc-bench mavlink --out out/bench/tables_mavlink\`"
+    echo
+    sed 's/^## /### /' "$OUT/tables_mavlink/mavlink.md"
   fi
 } >"$DOC.tmp"
 # Never commit a machine path: the tables name the output folder relatively.

@@ -311,8 +311,11 @@ void MavlinkLink::Handle(const Packet& p, SteadyClock::time_point now) {
 AutopilotPriors MavlinkLink::PriorsAt(double t_s, double wait_s) {
   std::unique_lock<std::mutex> lock(state_mutex_);
   const SteadyClock::time_point now = SteadyClock::now();
+  // Wait while time-stamped samples come in, or while the first of them may
+  // still come (a link just started: its autopilot answers the first HEARTBEAT).
   const bool stream_alive = clock_known_ && Seconds(now) - clock_offset_at_s_ < kStampedStreamAliveS;
-  if (stream_alive) {
+  const bool first_stamp_due = !clock_known_ && MsBetween(started_, now) < 1000.0 * options_.silence_s;
+  if (stream_alive || first_stamp_due) {
     const SteadyClock::time_point until =
         now + std::chrono::duration_cast<SteadyClock::duration>(std::chrono::duration<double>(wait_s));
     new_sample_.wait_until(lock, until, [&] { return latest_autopilot_s_ >= t_s || silent_ || stop_; });

@@ -129,7 +129,8 @@ class MavlinkLink {
 
   // The autopilot's priors at t_s of its clock. Waits up to wait_s for its
   // clock to pass t_s (not at all on a silent link, nor when no
-  // time-stamped message came in the last second), then interpolates GPS
+  // time-stamped message came in the last second, except in the first
+  // silence_s after Start: the first ones may be on their way), then interpolates GPS
   // and yaw between the samples around t_s and takes the nearest range.
   AutopilotPriors PriorsAt(double t_s, double wait_s);
   // A local steady time in the autopilot's clock; nullopt before the first

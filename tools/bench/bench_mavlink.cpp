@@ -117,6 +117,7 @@ PoseRecord SyntheticPose(long long k, double t_s, const Geodesy& geodesy) {
 
 template <class SendOne> Latencies Measure(Receiver& receiver, int frames, double rate_hz, SendOne send_one) {
   Latencies out;
+  out.call_ms.reserve(static_cast<size_t>(frames));
   std::vector<Clock::time_point> known(static_cast<size_t>(frames));
   const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / rate_hz));
   Clock::time_point next = Clock::now();
@@ -137,19 +138,26 @@ template <class SendOne> Latencies Measure(Receiver& receiver, int frames, doubl
   return out;
 }
 
-std::vector<std::string> Row(const std::string& name, const Latencies& l, int frames, double baseline_median) {
-  const double median = QuantileOf(l.to_arrival_ms, 0.5);
+double ShareWithin1Ms(const std::vector<double>& ms) {
   long long within = 0;
-  for (double v : l.to_arrival_ms) within += v <= 1.0;
+  for (double v : ms) within += v <= 1.0;
+  return ms.empty() ? 0.0 : 100.0 * static_cast<double>(within) / static_cast<double>(ms.size());
+}
+
+double MaxOf(const std::vector<double>& v) { return v.empty() ? 0.0 : *std::max_element(v.begin(), v.end()); }
+
+std::vector<std::string> Row(const std::string& name, const Latencies& l, int frames, const Latencies* baseline) {
+  const double sent = QuantileOf(l.call_ms, 0.5), arrived = QuantileOf(l.to_arrival_ms, 0.5);
+  auto ratio = [&](double value, double base) { return baseline && base > 0 ? Fmt("%.2fx", value / base) : std::string("1.00x"); };
   return {name,
           Fmt("%d", frames),
           Fmt("%lld", l.lost),
-          Fmt("%.3f", median),
-          Fmt("%.3f", QuantileOf(l.to_arrival_ms, 0.99)),
-          Fmt("%.3f", l.to_arrival_ms.empty() ? 0.0 : *std::max_element(l.to_arrival_ms.begin(), l.to_arrival_ms.end())),
-          Fmt("%.1f%%", l.to_arrival_ms.empty() ? 0.0 : 100.0 * static_cast<double>(within) / l.to_arrival_ms.size()),
-          Fmt("%.3f", QuantileOf(l.call_ms, 0.5)),
-          baseline_median > 0 ? Fmt("%.2fx", median / baseline_median) : std::string("1.00x"),
+          Fmt("%.3f / %.3f / %.3f", sent, QuantileOf(l.call_ms, 0.99), MaxOf(l.call_ms)),
+          Fmt("%.1f%%", ShareWithin1Ms(l.call_ms)),
+          Fmt("%.3f / %.3f / %.3f", arrived, QuantileOf(l.to_arrival_ms, 0.99), MaxOf(l.to_arrival_ms)),
+          Fmt("%.1f%%", ShareWithin1Ms(l.to_arrival_ms)),
+          ratio(sent, baseline ? QuantileOf(baseline->call_ms, 0.5) : 0),
+          ratio(arrived, baseline ? QuantileOf(baseline->to_arrival_ms, 0.5) : 0),
           Fmt("%.2f", frames > 10 ? static_cast<double>(l.allocations) / (frames - 10) : 0.0)};
 }
 
@@ -199,16 +207,17 @@ int RunMavlink(const Args& args) {
   }
 
   Table table;
-  table.header = {"path", "frames", "lost", "median ms", "p99 ms", "max ms", "within 1 ms", "call median ms",
-                  "median vs baseline", "allocations per frame"};
-  const double base = QuantileOf(baseline.to_arrival_ms, 0.5);
-  table.rows.push_back(Row("bare 245-byte sendto (baseline)", baseline, frames, 0));
-  table.rows.push_back(Row("ODOMETRY: PosePublisher::Publish", odometry, frames, base));
+  table.header = {"path", "frames", "lost", "sent ms (median / p99 / max)", "sent within 1 ms",
+                  "received ms (median / p99 / max)", "received within 1 ms", "sent vs baseline",
+                  "received vs baseline", "allocations per frame"};
+  table.rows.push_back(Row("bare 245-byte sendto (baseline)", baseline, frames, nullptr));
+  table.rows.push_back(Row("ODOMETRY: PosePublisher::Publish", odometry, frames, &baseline));
   std::string text = "## MAVLink: pose known -> ODOMETRY received (UDP, 127.0.0.1, " + Fmt("%.0f Hz", rate_hz) + ")\n\n";
   text += table.Markdown();
-  text += "\nTime from the pose being known (the Publish call) to the datagram's arrival at a receiver thread on\n"
-          "the same machine, so it includes the receiver's wake-up; the baseline is the same path with a bare\n"
-          "datagram of ODOMETRY's size. Allocations: heap allocations per frame after the first 10.\n";
+  text += "\nSent: from the pose being known (the Publish call: NED conversion, covariance, encoding) until\n"
+          "sendto returned, the datagram handed to the kernel. Received: until a receiver thread on the same\n"
+          "machine has it, so it includes that thread's wake-up. The baseline is the same path with a bare\n"
+          "datagram of ODOMETRY's size (245 bytes). Allocations: heap allocations per frame after the first 10.\n";
   Publish(args.Get("out"), "mavlink", text);
   return 0;
 }

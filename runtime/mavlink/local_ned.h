@@ -1,6 +1,6 @@
 // The autopilot's local frame: north, east, down of a WGS84 origin (MAVLink
 // MAV_FRAME_LOCAL_FRD as ArduPilot and PX4 take it for external vision),
-// and the conversions from mavloc's world (LV03/LV95 E, N, U, DATASET.md)
+// and the conversions from mavloc's world (LV03/LV95 E, N, U, docs/dataset.md)
 // and body conventions (x right, y forward, z up) to NED and the FRD body
 // (x forward, y right, z down).
 //

@@ -108,6 +108,7 @@ std::string LinkOptions::Check() const {
   if (!(heartbeat_period_s > 0 && heartbeat_period_s <= 10)) return "heartbeat period must be in (0, 10] s";
   if (!(silence_s > 0 && silence_s <= 60)) return "silence timeout must be in (0, 60] s";
   if (!(live_prior_wait_s >= 0 && live_prior_wait_s <= 1)) return "live prior wait must be in [0, 1] s";
+  if (!(prior_margin_s >= 0 && prior_margin_s <= 1)) return "prior margin must be in [0, 1] s";
   if (!(replay_prior_wait_s >= 0 && replay_prior_wait_s <= 10)) return "replay prior wait must be in [0, 10] s";
   if (!(gps_max_age_s > 0 && attitude_max_age_s > 0 && distance_max_age_s > 0)) return "sample ages must be > 0";
   if (!(tilt_sigma_deg > 0 && tilt_sigma_deg <= 45)) return "tilt sigma must be in (0, 45] deg";
@@ -318,7 +319,9 @@ AutopilotPriors MavlinkLink::PriorsAt(double t_s, double wait_s) {
   if (stream_alive || first_stamp_due) {
     const SteadyClock::time_point until =
         now + std::chrono::duration_cast<SteadyClock::duration>(std::chrono::duration<double>(wait_s));
-    new_sample_.wait_until(lock, until, [&] { return latest_autopilot_s_ >= t_s || silent_ || stop_; });
+    new_sample_.wait_until(lock, until, [&] {
+      return latest_autopilot_s_ >= t_s + options_.prior_margin_s || silent_ || stop_;
+    });
   }
   AutopilotPriors out;
   // GPS: the raw receiver's; the EKF's only without a receiver on the link.

@@ -46,8 +46,9 @@ struct LinkOptions {
   int component_id = kMavCompIdVio;  // 1..255
   double heartbeat_period_s = 1.0;   // (0, 10]
   double silence_s = 3.0;            // nothing received this long: reported once; (0, 60]
-  double live_prior_wait_s = 0.05;   // a live frame waits at most this for the autopilot's samples of its time
+  double live_prior_wait_s = 0;      // a live frame waits at most this for the autopilot's samples of its time (0: takes those at hand)
   double replay_prior_wait_s = 2.0;  // a recorded frame (replayed against the autopilot's clock) waits at most this
+  double prior_margin_s = 0.05;      // ... until the autopilot's clock is this far past the frame's time: every stream of 20 Hz or more has its samples around it
   double gps_max_age_s = 1.0;        // a GPS sample farther from the frame's time is not its prior
   double attitude_max_age_s = 0.5;
   double distance_max_age_s = 0.5;
@@ -128,7 +129,7 @@ class MavlinkLink {
   }
 
   // The autopilot's priors at t_s of its clock. Waits up to wait_s for its
-  // clock to pass t_s (not at all on a silent link, nor when no
+  // clock to pass t_s + prior_margin_s (not at all on a silent link, nor when no
   // time-stamped message came in the last second, except in the first
   // silence_s after Start: the first ones may be on their way), then interpolates GPS
   // and yaw between the samples around t_s and takes the nearest range.

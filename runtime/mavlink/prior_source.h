@@ -10,7 +10,8 @@
 // (runtime/mavlink/link.h); a recorded frame's t_s is taken as the
 // autopilot's time since boot (a replay against an autopilot or simulator
 // that plays the same flight). The frame waits for the autopilot's clock
-// to pass its time (LinkOptions live_prior_wait_s / replay_prior_wait_s),
+// to pass its time by prior_margin_s (LinkOptions live_prior_wait_s,
+// replay_prior_wait_s; a live frame by default takes the samples at hand),
 // never on a silent link.
 //
 // Heading: ATTITUDE's yaw is from true north, mag_yaw_deg from grid north;

@@ -14,6 +14,7 @@
 #include "common/geodesy.h"
 #include "common/random.h"
 #include "common/tile_reader.h"
+#include "runtime/mavlink/world_conversion.h"
 #include "tests/test_util.h"
 
 namespace mavloc {
@@ -118,6 +119,10 @@ TEST(TileGeoTransform, PointsOutsideTheExtentAreRefused) {
   Vec3 out;
   EXPECT_FALSE(t.WorldFromWgs84(std::nan(""), inside.y(), inside.z(), &out));
   EXPECT_TRUE(t.WorldFromWgs84(inside.x(), inside.y(), inside.z(), &out));
+  // The MAVLink link's conversion: the same inside, NaN outside.
+  const mavlink::TileWorldConversion conversion(t);
+  EXPECT_EQ(conversion.WorldFromWgs84(inside.x(), inside.y(), inside.z()), out);
+  EXPECT_FALSE(conversion.WorldFromWgs84(t.wgs84_extent.max.x() + 1e-6, inside.y(), inside.z()).allFinite());
 }
 
 TEST(TileGeoTransform, AFitThatCannotReachOneMillimetreIsRefused) {

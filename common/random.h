@@ -25,10 +25,11 @@ inline uint64_t RandomU64(uint64_t& state) {
   return z ^ (z >> 31);
 }
 
+// Uniform double in [0, 1) from the top 53 of 64 random bits.
+inline double BitsToUniform01(uint64_t bits) { return static_cast<double>(bits >> 11) * (1.0 / 9007199254740992.0); }
+
 // Uniform double in [0, 1) with 53 random bits.
-inline double RandomUniform01(uint64_t& state) {
-  return static_cast<double>(RandomU64(state) >> 11) * (1.0 / 9007199254740992.0);
-}
+inline double RandomUniform01(uint64_t& state) { return BitsToUniform01(RandomU64(state)); }
 
 // Uniform double in [lo, hi).
 inline double RandomUniform(uint64_t& state, double lo, double hi) {

@@ -1,33 +1,78 @@
 # The test suite: one GoogleTest binary per area (tests/<area>_test.cpp),
-# discovered by ctest. MAVLOC_SOURCE_DIR, MAVLOC_TEST_DATA_DIR and MAVLOC_BIN_DIR
-# tell tests where the repo, its test photographs (tests/data) and the built
-# programs are.
+# discovered by ctest. Each binary links the libraries it tests and nothing
+# else. MAVLOC_SOURCE_DIR, MAVLOC_TEST_DATA_DIR and MAVLOC_BIN_DIR tell tests
+# where the repo, its test photographs (tests/data) and the built programs are.
+#
+# Labels (ctest -L <regex> runs only the tests with a matching label,
+# ctest -LE <regex> all others):
+#   realdata  reads the real photographs in tests/data
+#   slow      about 5 s or more, mostly because it synthesizes or builds a
+#             tiny world (the SLOW regex of its mavloc_test line)
+# and every test carries its area's name (builder, matcher, tracking, ...).
 find_package(GTest REQUIRED)
 include(GoogleTest)
-file(GLOB MAVLOC_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
-foreach(src IN LISTS MAVLOC_TEST_SOURCES)
-  get_filename_component(name ${src} NAME_WE)
-  add_executable(${name} ${src})
-  target_link_libraries(${name} PRIVATE mavloc_tools GTest::gtest GTest::gtest_main)
+
+set(MAVLOC_TESTS_DECLARED "")
+# mavloc_test(<area>_test LIBS <libraries> [PROGRAMS <programs it runs>]
+#             [LABELS <labels>] [SLOW <regex of the slow cases' names>])
+function(mavloc_test name)
+  cmake_parse_arguments(arg "" "SLOW" "LIBS;PROGRAMS;LABELS" ${ARGN})
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE ${arg_LIBS} GTest::gtest GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
     MAVLOC_SOURCE_DIR="${CMAKE_SOURCE_DIR}" MAVLOC_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
     MAVLOC_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
-endforeach()
-# The tile tests run mavloc-inspect as a program.
-if(TARGET tile_test AND TARGET mavloc-inspect)
-  add_dependencies(tile_test mavloc-inspect)
-endif()
-# The plot tests run mavloc-eval as a program.
-if(TARGET eval_plots_test AND TARGET mavloc-eval)
-  add_dependencies(eval_plots_test mavloc-eval)
-endif()
-# The end-to-end test runs mavloc-localize as a program (and keys its cached
-# world on mavloc-synth and mavloc-build).
-if(TARGET end_to_end_test)
-  foreach(program mavloc-localize mavloc-synth mavloc-build)
-    if(TARGET ${program})
-      add_dependencies(end_to_end_test ${program})
-    endif()
+  foreach(program IN LISTS arg_PROGRAMS)
+    add_dependencies(${name} ${program})
   endforeach()
-endif()
+  gtest_discover_tests(${name} TEST_LIST ${name}_cases DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  # Labels are set by a script ctest reads after the discovered cases (a
+  # list does not pass through gtest_discover_tests' PROPERTIES).
+  string(REGEX REPLACE "_test$" "" area ${name})
+  set(TEST ${name})
+  string(JOIN ";" LABELS ${area} ${arg_LABELS})
+  set(SLOW "${arg_SLOW}")
+  configure_file(test_labels.cmake.in ${name}_labels.cmake @ONLY)
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake)
+  set(MAVLOC_TESTS_DECLARED ${MAVLOC_TESTS_DECLARED} ${name} PARENT_SCOPE)
+endfunction()
+
+# common/
+mavloc_test(geodesy_test LIBS mavloc_common PROGRAMS mavloc-geo)
+mavloc_test(pnp_test LIBS mavloc_common)
+mavloc_test(ransac_test LIBS mavloc_common)
+mavloc_test(conventions_test LIBS mavloc_synth)
+mavloc_test(dataset_io_test LIBS mavloc_synth PROGRAMS mavloc-synth)
+# builder/
+mavloc_test(air_views_test LIBS mavloc_builder)
+mavloc_test(builder_test LIBS mavloc_synth PROGRAMS mavloc-build
+            SLOW "^Pipeline\\.(WorkDirectoryCacheRedoesOnlyWhatChanged|BadPanoramasAreRefusedByNameWhileTheOthersBuild)$")
+mavloc_test(refine_test LIBS mavloc_synth PROGRAMS mavloc-synth SLOW "^Refine\\.TinySyntheticWorldMeetsTheIssueTargets$")
+mavloc_test(tile_test LIBS mavloc_builder PROGRAMS mavloc-build mavloc-inspect)
+mavloc_test(features_test LIBS mavloc_builder)
+# runtime/
+mavloc_test(matcher_test LIBS mavloc_runtime)
+mavloc_test(verification_test LIBS mavloc_cli)
+mavloc_test(matcher_realdata_test LIBS mavloc_cli PROGRAMS mavloc-match LABELS realdata)
+mavloc_test(runtime_test LIBS mavloc_builder PROGRAMS mavloc-localize
+            SLOW "^RuntimePipeline\\.RenderedFlightSameOutputInBothThreadModesAndRuns$")
+mavloc_test(tracking_test LIBS mavloc_runtime)
+mavloc_test(vertical_test LIBS mavloc_runtime)
+# tools/
+mavloc_test(synth_test LIBS mavloc_synth PROGRAMS mavloc-synth
+            SLOW "^(TinyDataset\\.|SynthGenerator\\.SameSeedSameBytesOtherSeedOtherWorld$)")
+mavloc_test(eval_test LIBS mavloc_eval PROGRAMS mavloc-eval)
+mavloc_test(eval_plots_test LIBS mavloc_eval PROGRAMS mavloc-eval)
+mavloc_test(seed_baseline_test LIBS mavloc_peers)
+# the whole chain: mavloc-synth, mavloc-build, mavloc-localize, mavloc-eval
+mavloc_test(end_to_end_test LIBS mavloc_synth mavloc_eval
+            PROGRAMS mavloc-synth mavloc-build mavloc-localize mavloc-eval SLOW "^EndToEnd\\.")
+
+# Every tests/*_test.cpp is declared above (a forgotten one would not run).
+file(GLOB MAVLOC_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
+foreach(src IN LISTS MAVLOC_TEST_SOURCES)
+  get_filename_component(name ${src} NAME_WE)
+  if(NOT name IN_LIST MAVLOC_TESTS_DECLARED)
+    message(FATAL_ERROR "tests/${name}.cpp is not declared in tests/CMakeLists.txt (mavloc_test)")
+  endif()
+endforeach()

@@ -1,13 +1,16 @@
-// End to end on the tiny synthetic world (issue 5): synthesize (seed 1, the
-// README's sample seed), build the tile with the product's default options,
-// localize the flight with mavloc-localize exactly as a user runs it, and
-// score it against the ground truth with the evaluator of mavloc-eval.
+// End to end on the tiny synthetic world: synthesize (seed 1, the README's
+// sample seed), build the tile with the product's default options, localize
+// the flight with mavloc-localize exactly as a user runs it, and score it
+// against the ground truth with the evaluator of mavloc-eval.
 //
-// The accuracy bounds below are the level the system reaches today on this
-// world, asserted so that it cannot silently get worse; they are NOT the
-// issue's targets (recall@(5 m, 10 deg) >= 95%, gross errors <= 0.5%), which
-// are not met yet (docs/status.md says by how much and why). The tracked
-// flight is held to issue 7's accuracy targets (TinyTrackingGivesEveryFrameAPose).
+// Global fixes alone (tracking off) reach 23 of tiny's 30 frames within
+// (0.5 m, 5 deg) with no gross error; the bounds below sit a few frames under
+// that, so that a regression fails while small differences between OpenCV
+// versions do not. The accuracy the system is held to is measured on the
+// larger small and zurich worlds (docs/status.md). With tracking on (the
+// default profile) the fused path is held to the tracking accuracy: position
+// RMSE <= 1 m, worst <= 3 m, yaw RMSE <= 2 deg (measured 0.19 m, 0.48 m,
+// 1.01 deg).
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -21,8 +24,8 @@
 #include "builder/pipeline.h"
 #include "common/dataset_io.h"
 #include "tests/test_util.h"
-#include "tools/eval_plots.h"
-#include "tools/evaluation.h"
+#include "tools/eval/eval_plots.h"
+#include "tools/eval/evaluation.h"
 #include "tools/synth/generator.h"
 
 namespace fs = std::filesystem;
@@ -93,10 +96,9 @@ TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
   const FlightMetrics m = LocalizeAndScore(world, "tracking: 0\n", "global_fixes_gps_prior");
   EXPECT_EQ(m.missing_rows, 0);
   EXPECT_EQ(m.rows, m.frames);
-  // A guard against regressions below the level the default features reach
-  // (see the header): at least 17 of the 30 frames within (0.5 m, 5 deg)
-  // (recall[1]) and 19 within (5 m, 10 deg) (recall[3]), at most 2 gross
-  // errors.
+  // A guard against regressions (see the header): at least 17 of the 30
+  // frames within (0.5 m, 5 deg) (recall[1]) and 19 within (5 m, 10 deg)
+  // (recall[3]), at most 2 gross errors.
   EXPECT_GE(m.recall[1], 17.0 / 30 - 1e-9);
   EXPECT_GE(m.recall[3], 19.0 / 30 - 1e-9);
   EXPECT_GE(m.ok, 19);
@@ -106,13 +108,12 @@ TEST(EndToEnd, TinyGlobalFixesWithTheGpsPrior) {
   EXPECT_GE(m.covariance_consistency, 0.7);
 }
 
-// Issue 7 on tiny: with the product's default profile (tracking on), every
-// frame after the first pose has one, the fused path is within the issue's
-// accuracy (position RMSE <= 1 m, worst <= 3 m, yaw RMSE <= 2 deg), and no
+// With the product's default profile (tracking on), every frame after the
+// first pose has one, the fused path is within the tracking accuracy
+// (position RMSE <= 1 m, worst <= 3 m, yaw RMSE <= 2 deg), and no
 // fused position is inside a building's footprint where the drone is not.
-// The first two frames come before any fix. The issue's 90% covariance
-// consistency is asserted on zurich, not here: 28 frames move it by 3.6
-// points each.
+// The first two frames come before any fix. Covariance consistency is not
+// asserted on tiny: each of its 28 tracked frames moves it by 3.6 points.
 TEST(EndToEnd, TinyTrackingGivesEveryFrameAPose) {
   const World& world = TinyWorld();
   std::vector<PoseRecord> rows;

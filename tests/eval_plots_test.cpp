@@ -1,4 +1,4 @@
-// Tests of the evaluation pictures (tools/eval_plots.h) on a small dataset
+// Tests of the evaluation pictures (tools/eval/eval_plots.h) on a small dataset
 // made here: three box buildings in cadastral.obj, a straight flight with
 // ground truth, a GPS log 8 m south of it, and a poses.csv whose fixes and
 // tracked rows lie 8 m north (so every path has pixels of its own), with
@@ -29,7 +29,7 @@
 #include "common/geodesy.h"
 #include "common/random.h"
 #include "tests/test_util.h"
-#include "tools/eval_plots.h"
+#include "tools/eval/eval_plots.h"
 
 namespace fs = std::filesystem;
 using namespace mavloc;

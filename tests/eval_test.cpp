@@ -7,7 +7,7 @@
 
 #include "common/error.h"
 #include "tests/test_util.h"
-#include "tools/evaluation.h"
+#include "tools/eval/evaluation.h"
 
 namespace mavloc {
 namespace {

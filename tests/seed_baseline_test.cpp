@@ -1,4 +1,4 @@
-// Tests of the peers' own code (tools/seed_peers.h): the COLMAP pose and
+// Tests of the peers' own code (tools/peers/seed_peers.h): the COLMAP pose and
 // pixel conventions, the text model written and read back, the baseline's
 // 2D-3D lookup in a coordinate map, and which cutouts are regular. No COLMAP
 // needed; a few milliseconds.
@@ -16,7 +16,7 @@
 #include "common/random.h"
 #include "common/rotation.h"
 #include "tests/test_util.h"
-#include "tools/seed_peers.h"
+#include "tools/peers/seed_peers.h"
 
 namespace mavloc {
 namespace {

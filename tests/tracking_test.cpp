@@ -646,6 +646,21 @@ TEST(Tracker, FusesNoisyVoWithSparseFixesConsistently) {
   EXPECT_LT(worst_bias_err, 2.0);
 }
 
+// The set-up of the filter tests on one random flight: the replayable seed
+// and the random state drawn from it, the default options and a tracker in
+// the default mount. A test draws its flight first (Fly), then its noise.
+class TrackerOnAFlight : public ::testing::Test {
+ protected:
+  void Fly(int frames) { f = MakeFlight(rng, frames); }
+
+  const uint64_t seed = TestSeed();
+  uint64_t rng = seed;
+  ::testing::ScopedTrace seed_trace{__FILE__, __LINE__, "replay with MAVLOC_TEST_SEED=" + std::to_string(seed)};
+  TrackerOptions o;
+  Flight f;
+  Tracker tr{o, BodyFromCamDefault()};
+};
+
 // Runs a flight with fixes every 8 frames up to frame `until`; returns the tracker.
 void RunUntil(uint64_t& rng, const Flight& f, size_t until, const TrackerOptions& o, Tracker* tr) {
   for (size_t k = 0; k < until; ++k) {
@@ -657,13 +672,8 @@ void RunUntil(uint64_t& rng, const Flight& f, size_t until, const TrackerOptions
   }
 }
 
-TEST(Tracker, GateRejectsAWrongFix) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, GateRejectsAWrongFix) {
+  Fly(200);
   RunUntil(rng, f, 101, o, &tr);
   ASSERT_TRUE(tr.tracking());
   const Vec3 before = tr.position();
@@ -684,13 +694,8 @@ TEST(Tracker, GateRejectsAWrongFix) {
   EXPECT_EQ(tr.rejected_streak(), 0);
 }
 
-TEST(Tracker, LongGapLosesTheTrackAndTheNextFixRecovers) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 300);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, LongGapLosesTheTrackAndTheNextFixRecovers) {
+  Fly(300);
   RunUntil(rng, f, 60, o, &tr);
   ASSERT_TRUE(tr.tracking());
   const double scale = tr.scale();
@@ -713,13 +718,8 @@ TEST(Tracker, LongGapLosesTheTrackAndTheNextFixRecovers) {
   EXPECT_LT((tr.position() - f.truth[k - 1].position).norm(), 2.0);
 }
 
-TEST(Tracker, RejectedStreakLosesTheTrackAndReinitialises) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, RejectedStreakLosesTheTrackAndReinitialises) {
+  Fly(200);
   RunUntil(rng, f, 80, o, &tr);
   ASSERT_TRUE(tr.tracking());
   // The track has drifted 15 m (say, VO on a moving bus): every fix is
@@ -844,13 +844,8 @@ double AxisElevationDeg(const Pose& p) { return RadToDeg(std::asin(p.world_from_
 // and yaw pass the gate (zurich flight_00: a far plane of points)
 // moves the track's pitch by its weight only, not to its own; VO carried the
 // pitch well since the last fix.
-TEST(Tracker, AWeakFixDoesNotImposeItsTilt) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, AWeakFixDoesNotImposeItsTilt) {
+  Fly(200);
   RunUntil(rng, f, 101, o, &tr);
   ASSERT_TRUE(tr.tracking());
   const size_t k = 101;
@@ -871,13 +866,8 @@ TEST(Tracker, AWeakFixDoesNotImposeItsTilt) {
 // and roll: a tilt the VO chain got wrong by 8 deg (inside the tilt
 // variance's 3 sigma) moves to the measured one; a measurement 6 sigma
 // off the track is gated out and changes nothing.
-TEST(Tracker, VerticalMeasurementCorrectsADriftedTiltAndGrossOnesAreGated) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, VerticalMeasurementCorrectsADriftedTiltAndGrossOnesAreGated) {
+  Fly(200);
   RunUntil(rng, f, 101, o, &tr);
   ASSERT_TRUE(tr.tracking());
   const size_t k = 101;
@@ -920,13 +910,8 @@ TEST(Tracker, VerticalMeasurementCorrectsADriftedTiltAndGrossOnesAreGated) {
 // building's copy of the facade). They disagree with each other, so they do
 // not end a track that VO carries, however many in a row; a right fix is
 // accepted afterwards.
-TEST(Tracker, ScatteredWrongFixesDoNotEndTheTrack) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, ScatteredWrongFixesDoNotEndTheTrack) {
+  Fly(200);
   RunUntil(rng, f, 80, o, &tr);
   ASSERT_TRUE(tr.tracking());
   Mat4 cov;
@@ -1408,13 +1393,8 @@ TEST(Tracker, AVoStepThatTurnsBackIsNotUsedOnce) {
   EXPECT_FALSE(bad.Check().empty());
 }
 
-TEST(Tracker, InitialisesTheScaleFromTwoFixes) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 60);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, InitialisesTheScaleFromTwoFixes) {
+  Fly(60);
   Mat4 cov;
   tr.Predict(f.t[0], VoIncrement{});
   EXPECT_EQ(tr.UpdateFix(NoisyFix(rng, f.truth[0], &cov), cov), FixDecision::kPending);

@@ -109,7 +109,7 @@ the historical anchor.
 - **Flight comparison** (\`mavloc-bench compare --dataset DATASET --flight ID
   --method NAME=POSES.csv[@MS] ... [--note NAME=TEXT] [--cpu NAME=MS]
   [--common-frames]\`): poses.csv files of the same flight side by side,
-  scored by \`tools/evaluation.h\` (docs/dataset.md#metrics). Wall time per
+  scored by \`tools/eval/evaluation.h\` (docs/dataset.md#metrics). Wall time per
   frame is the median of the \`ms\` column or the given \`@MS\`; \`--cpu\` is a
   method's mean process CPU ms per frame (bench.sh takes mavloc's from
   \`runtime_cpu.txt\`, the seed pipeline's and COLMAP's from their logs), and
@@ -199,8 +199,8 @@ if [ "$REPORT_ONLY" = 0 ]; then
 
 # ---- build ----
 TARGETS=(mavloc-bench mavloc-synth mavloc-build mavloc-localize mavloc-eval)
-[ -f "$ROOT/tools/seed_baseline_main.cpp" ] && TARGETS+=(mavloc-seed-baseline)
-[ -f "$ROOT/tools/colmap_export_main.cpp" ] && TARGETS+=(mavloc-colmap-export)
+[ -f "$ROOT/tools/peers/seed_baseline_main.cpp" ] && TARGETS+=(mavloc-seed-baseline)
+[ -f "$ROOT/tools/peers/colmap_export_main.cpp" ] && TARGETS+=(mavloc-colmap-export)
 echo "bench: building ${TARGETS[*]} into $BUILD"
 cmake -S "$ROOT" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release -DMAVLOC_BENCHMARKS=ON -DMAVLOC_TESTS=OFF >"$OUT/configure.log" 2>&1 \
   || { tail -30 "$OUT/configure.log"; echo "bench: configure failed" >&2; exit 1; }

@@ -2,7 +2,6 @@
 # The main job end to end on the built-in sample: synthesize the sample city,
 # build its tile, localize its flight, print the accuracy table.
 #   tools/demo.sh [--preset small|tiny|zurich] [--seed N] [--out DIR]
-# Stages whose program does not exist yet are reported, not faked.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PRESET=small
@@ -13,7 +12,7 @@ while [ $# -gt 0 ]; do
     --preset) PRESET="$2"; shift 2 ;;
     --seed) SEED="$2"; shift 2 ;;
     --out) OUT="$2"; shift 2 ;;
-    -h|--help) sed -n '2,6p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,4p' "$0"; exit 0 ;;
     *) echo "demo: unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -24,29 +23,23 @@ DATA="$OUT/$PRESET"
 TILE="$OUT/$PRESET.mavdb"
 WORK="$OUT/$PRESET.work"
 mkdir -p "$OUT"
+for program in mavloc-synth mavloc-build mavloc-inspect mavloc-localize mavloc-eval; do
+  [ -x "$BIN/$program" ] || { echo "demo: $BIN/$program was not built (tools/setup.sh)" >&2; exit 1; }
+done
 
-missing() {
-  echo "demo: stopped before '$1': $BIN/$2 does not exist yet ($3)."
-  echo "demo: what ran is above; the rest of the pipeline is not built yet."
-  exit 0
-}
 stage() { echo; echo "=== $* ==="; }
 
-[ -x "$BIN/mavloc-synth" ] || missing "synthesize the sample city" mavloc-synth "issue 3, synthetic world"
 stage "1/4 synthesize the '$PRESET' city (seed $SEED) into $DATA"
 START=$SECONDS
 "$BIN/mavloc-synth" --preset "$PRESET" --seed "$SEED" --out "$DATA"
 echo "demo: synthesized in $((SECONDS - START)) s"
 
-[ -x "$BIN/mavloc-build" ] || missing "build the tile" mavloc-build "issue 4, builder"
 stage "2/4 build the tile $TILE"
 START=$SECONDS
 "$BIN/mavloc-build" "$DATA" --out "$TILE" --work "$WORK"
 echo "demo: built in $((SECONDS - START)) s"
-[ -x "$BIN/mavloc-inspect" ] && "$BIN/mavloc-inspect" "$TILE"
+"$BIN/mavloc-inspect" "$TILE"
 
-[ -x "$BIN/mavloc-localize" ] || missing "localize the flight" mavloc-localize "issue 5, runtime"
-[ -x "$BIN/mavloc-eval" ] || missing "score the flight" mavloc-eval "issue 5, evaluator"
 for flight_dir in "$DATA"/flights/*/; do
   flight=$(basename "$flight_dir")
   stage "3/4 localize flight '$flight'"

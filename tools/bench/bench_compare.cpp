@@ -1,6 +1,6 @@
 // mavloc-bench compare: flights scored side by side. Each --method
 // NAME=POSES.csv[@MS_PER_FRAME] is one poses.csv of the same flight (mavloc,
-// the stock-OpenCV seed pipeline, COLMAP...), scored by tools/evaluation.h
+// the stock-OpenCV seed pipeline, COLMAP...), scored by tools/eval/evaluation.h
 // against the dataset's ground truth. Time per frame is the median of the
 // poses.csv `ms` column, or the given MS_PER_FRAME (COLMAP: total
 // registration time / frames). The first method (or --reference NAME) is
@@ -19,7 +19,7 @@
 #include "common/dataset_io.h"
 #include "common/error.h"
 #include "tools/bench/bench_util.h"
-#include "tools/evaluation.h"
+#include "tools/eval/evaluation.h"
 
 namespace mavloc::bench {
 namespace {

@@ -13,7 +13,7 @@
 //    (FrontEnd::Prepare: undistort + features) and solver
 //    (Localizer::Solve: candidates to output, the zero-allocation
 //    set of docs/design.md#hot-loop), after a warm-up pass over the same prepared frames.
-//  - with --dataset: the metrics of docs/dataset.md#metrics (tools/evaluation.h).
+//  - with --dataset: the metrics of docs/dataset.md#metrics (tools/eval/evaluation.h).
 #include <chrono>
 #include <cstdio>
 #include <ctime>
@@ -35,7 +35,7 @@
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
 #include "tools/bench/bench_util.h"
-#include "tools/evaluation.h"
+#include "tools/eval/evaluation.h"
 
 namespace mavloc::bench {
 namespace {

@@ -1,4 +1,4 @@
-#include "tools/evaluation.h"
+#include "tools/eval/evaluation.h"
 
 #include <algorithm>
 #include <cmath>

@@ -1,4 +1,4 @@
-#include "tools/eval_plots.h"
+#include "tools/eval/eval_plots.h"
 
 #include <Eigen/Eigenvalues>
 

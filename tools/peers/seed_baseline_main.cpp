@@ -63,8 +63,8 @@
 #include "common/geodesy.h"
 #include "common/pose_covariance.h"
 #include "common/tile_reader.h"
-#include "tools/evaluation.h"
-#include "tools/seed_peers.h"
+#include "tools/eval/evaluation.h"
+#include "tools/peers/seed_peers.h"
 
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;

@@ -1,4 +1,4 @@
-#include "tools/match_pair.h"
+#include "tools/cli/match_pair.h"
 
 #include <ctime>
 #include <stdexcept>

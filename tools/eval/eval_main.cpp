@@ -2,7 +2,7 @@
 // with the metrics of docs/dataset.md#metrics.
 //   mavloc-eval --dataset DIR --flight ID --poses poses.csv [--json FILE]
 //               [--plots OUTDIR [--extra-path NAME=FILE.csv ...]]
-// --plots also writes the pictures of tools/eval_plots.h (top view, E/N/U over
+// --plots also writes the pictures of tools/eval/eval_plots.h (top view, E/N/U over
 // time, the fixes' ellipses, GeoJSON); they are written before the metrics, so
 // a flight without ground truth or with NaN covariances still gets them.
 #include <cstdio>
@@ -14,8 +14,8 @@
 
 #include "common/dataset_io.h"
 #include "common/error.h"
-#include "tools/eval_plots.h"
-#include "tools/evaluation.h"
+#include "tools/eval/eval_plots.h"
+#include "tools/eval/evaluation.h"
 
 namespace {
 void Usage() {

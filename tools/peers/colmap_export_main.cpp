@@ -53,7 +53,7 @@
 #include "common/error.h"
 #include "common/geodesy.h"
 #include "common/tile_reader.h"
-#include "tools/seed_peers.h"
+#include "tools/peers/seed_peers.h"
 
 namespace fs = std::filesystem;
 using mavloc::InputError;

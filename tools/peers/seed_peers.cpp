@@ -1,4 +1,4 @@
-#include "tools/seed_peers.h"
+#include "tools/peers/seed_peers.h"
 
 #include <algorithm>
 #include <cstdint>

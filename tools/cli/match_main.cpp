@@ -16,7 +16,7 @@
 
 #include "common/csv.h"
 #include "common/error.h"
-#include "tools/match_pair.h"
+#include "tools/cli/match_pair.h"
 
 namespace {
 

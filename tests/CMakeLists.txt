@@ -58,6 +58,7 @@ mavloc_test(runtime_test LIBS mavloc_builder PROGRAMS mavloc-localize
             SLOW "^RuntimePipeline\\.RenderedFlightSameOutputInBothThreadModesAndRuns$")
 mavloc_test(tracking_test LIBS mavloc_runtime)
 mavloc_test(vertical_test LIBS mavloc_runtime)
+mavloc_test(mavlink_test LIBS mavloc_runtime)
 # tools/
 mavloc_test(synth_test LIBS mavloc_synth PROGRAMS mavloc-synth
             SLOW "^(TinyDataset\\.|SynthGenerator\\.SameSeedSameBytesOtherSeedOtherWorld$)")
@@ -67,6 +68,9 @@ mavloc_test(seed_baseline_test LIBS mavloc_peers)
 # the whole chain: mavloc-synth, mavloc-build, mavloc-localize, mavloc-eval
 mavloc_test(end_to_end_test LIBS mavloc_synth mavloc_eval
             PROGRAMS mavloc-synth mavloc-build mavloc-localize mavloc-eval SLOW "^EndToEnd\\.")
+# the MAVLink link on the tiny world, decoded by node-mavlink (node_decoder.cmake)
+mavloc_test(mavlink_link_test LIBS mavloc_synth mavloc_eval PROGRAMS mavloc-synth mavloc-build mavloc-localize
+            SLOW "^AutopilotLinkTest\\.")
 
 # Every tests/*_test.cpp is declared above (a forgotten one would not run).
 file(GLOB MAVLOC_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
@@ -76,3 +80,5 @@ foreach(src IN LISTS MAVLOC_TEST_SOURCES)
     message(FATAL_ERROR "tests/${name}.cpp is not declared in tests/CMakeLists.txt (mavloc_test)")
   endif()
 endforeach()
+# The MAVLink link tests: node-mavlink, the stand-in autopilot's programs.
+include(${CMAKE_CURRENT_SOURCE_DIR}/mavlink/node_decoder.cmake)

@@ -156,6 +156,16 @@ the historical anchor.
   to each method's format before the clock starts; methods are interleaved
   trial by trial with a rotating start. The summary puts the better of our
   two minimal solvers against USAC with the target's verdict.
+- **MAVLink link** (\`mavloc-bench mavlink [--frames N] [--rate HZ]\`): how
+  soon a pose is on the wire to the autopilot (docs/companion.md).
+  \`PosePublisher::Publish\` of \`runtime/mavlink/\` sends ODOMETRY over UDP to
+  a receiver thread on 127.0.0.1 in the same process, one pose per frame at
+  HZ (default 30, a camera's rate) for N frames (default 300). Sent: from
+  the Publish call (the pose known) until \`sendto\` returned; received: until
+  the receiver thread has the datagram (its wake-up included). Median, p99,
+  max, the share within 1 ms, the ratio of the medians to the baseline in
+  the same run (a bare \`sendto\` of a 245-byte datagram, ODOMETRY's size, on
+  the same path), and heap allocations per frame after the first 10.
 
 ## Reading the tables
 
@@ -236,6 +246,10 @@ if [ "$SOLVERS" = 1 ]; then
   { echo "trials=$TRIALS"; echo "date_utc=$(date -u +%Y-%m-%dT%H:%M:%SZ)"; echo "load_at_start=$LOAD_START"; } \
     >"$OUT/tables_solvers/run.txt"
 fi
+echo "bench: mavlink (pose known -> ODOMETRY on the wire)"
+mkdir -p "$OUT/tables_mavlink"
+"${PIN[@]}" "$BIN/mavloc-bench" mavlink --out "$OUT/tables_mavlink" >/dev/null 2>&1
+{ echo "date_utc=$(date -u +%Y-%m-%dT%H:%M:%SZ)"; echo "load_at_start=$LOAD_START"; } >"$OUT/tables_mavlink/run.txt"
 echo "bench: runtime on $PRESET/$FLIGHT"
 "${PIN[@]}" "$BIN/mavloc-bench" runtime --db "$TILE" --flight "$DATA/flights/$FLIGHT" --dataset "$DATA" --out "$TABLES" \
   --repeats "${REPEATS:-1}" >/dev/null
@@ -334,6 +348,14 @@ DOC="$ROOT/BENCHMARKS.md"
     echo "Rerun: \`$RUN_PIN build-bench/bin/mavloc-bench solvers --trials $(sed -n 's/^trials=//p' "$OUT/tables_solvers/run.txt") --out out/bench/tables_solvers\`"
     echo
     cat "$OUT/tables_solvers/solvers.md"
+  fi
+  if [ -f "$OUT/tables_mavlink/mavlink.md" ]; then
+    echo
+    echo "## MAVLink link ($(sed -n 's/^date_utc=//p' "$OUT/tables_mavlink/run.txt"), load average at start $(sed -n 's/^load_at_start=//p' "$OUT/tables_mavlink/run.txt"))"
+    echo
+    echo "Rerun: \`$RUN_PIN build-bench/bin/mavloc-bench mavlink --out out/bench/tables_mavlink\`"
+    echo
+    sed 's/^## /### /' "$OUT/tables_mavlink/mavlink.md"
   fi
 } >"$DOC.tmp"
 # Never commit a machine path: the tables name the output folder relatively.

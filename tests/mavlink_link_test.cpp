@@ -39,7 +39,7 @@
 #include "tools/geodesy_world_conversion.h"
 #include "tests/test_util.h"
 #include "tests/tiny_world.h"
-#include "tools/evaluation.h"
+#include "tools/eval/evaluation.h"
 
 namespace fs = std::filesystem;
 

@@ -49,13 +49,13 @@ struct FeatureOptions {
 
   // Preprocessing and orientation, chosen by the builder and recorded in the
   // tile (Tile.feature_preprocessing) so that the runtime describes its
-  // frames the same way. The defaults are the tiles of sessions 1-2 (none).
-  // Why: the frame and the database view differ by sun, season, exposure and
+  // frames the same way; every step is off by default here and on in
+  // DefaultTileFeatureOptions(). Why: the frame and the database view differ by sun, season, exposure and
   // sensor noise. Measured on 30 frames of the small world against a view
   // rendered at the true pose (docs/matcher.md), correct ratio-test matches
   // per frame: plain ORB 12.9, +CLAHE 29.6, +upright 53.0, +blur 62.1; and
   // with local normalisation and a high CLAHE clip the small flight's
-  // global recall@(5 m, 10 deg) doubled again (26% -> 59.5%).
+  // global recall@(5 m, 10 deg) doubled again.
   float contrast_clip = 0;      // CLAHE clip limit (0: off)
   int contrast_tile_px = 64;    // CLAHE tile edge in pixels (the grid follows the image size)
   float presmooth_sigma_px = 0; // Gaussian blur before detection (0: off); evens out noise and resampling blur
@@ -126,7 +126,7 @@ class FeatureSet {
 };
 
 // Detects and describes. OpenCV allocates internally (features are outside the
-// zero-allocation set of DESIGN.md); the output buffers are not reallocated.
+// zero-allocation set of docs/design.md#hot-loop); the output buffers are not reallocated.
 class FeatureExtractor {
  public:
   explicit FeatureExtractor(const FeatureOptions& options);  // throws std::invalid_argument if !Check().empty()

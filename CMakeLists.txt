@@ -47,6 +47,8 @@ find_package(FlatBuffers 2 REQUIRED CONFIG)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(GEOGRAPHICLIB REQUIRED IMPORTED_TARGET geographiclib)
 pkg_check_modules(LIBV4L2 REQUIRED IMPORTED_TARGET libv4l2)
+pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
+pkg_check_modules(LIBPNG REQUIRED IMPORTED_TARGET libpng)
 find_package(embree 3 REQUIRED CONFIG)
 find_package(OpenImageIO 2.4 REQUIRED CONFIG)
 find_package(Imath 3 REQUIRED CONFIG)
@@ -73,7 +75,7 @@ endfunction()
 # link of mavloc-localize, runtime/CMakeLists.txt). mavloc_runtime_pending:
 # the OpenCV modules the runtime still links until its own decoder and
 # feature extractor replace them; remove a name once it is gone.
-set(mavloc_runtime_pending "features2d|imgcodecs")
+set(mavloc_runtime_pending "features2d")
 set(MAVLOC_RUNTIME_MAX_LIBRARIES 40)  # most shared libraries mavloc-localize may load (ldd)
 set(mavloc_runtime_check
   ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:mavloc-localize> -DMAX_LIBRARIES=${MAVLOC_RUNTIME_MAX_LIBRARIES}
@@ -96,7 +98,8 @@ endif()
 set(mavloc_runtime_forbidden
   "mavloc_builder|mavloc_geodesy|mavloc_tools|embree|OpenImageIO|OpenEXR|Imath|PROJ|proj|GEOGRAPHICLIB|[Gg]eographic|sqlite"
   "|opencv_(videoio|highgui|calib3d|flann|dnn|ml|objdetect|photo|stitching|video)$"
-  "|opencv_(features2d|imgcodecs)$")
+  "|opencv_(imgcodecs)$"
+  "|opencv_(features2d)$")
 string(JOIN "" mavloc_runtime_forbidden ${mavloc_runtime_forbidden})
 string(REPLACE "|opencv_(${mavloc_runtime_pending})$" "" mavloc_runtime_forbidden "${mavloc_runtime_forbidden}")
 # The link closure of a target; the libraries of targets matching `stop` are

@@ -15,7 +15,8 @@ else()
   set(kind INTERFACE)
 endif()
 target_link_libraries(mavloc_runtime ${kind}
-  mavloc_common opencv_core opencv_imgproc opencv_features2d opencv_imgcodecs PkgConfig::LIBV4L2 Threads::Threads)
+  mavloc_common opencv_core opencv_imgproc opencv_features2d PkgConfig::LIBV4L2
+  PkgConfig::TURBOJPEG PkgConfig::LIBPNG Threads::Threads)
 mavloc_add_programs(runtime mavloc_runtime)
 # The program's shared libraries are checked after every link (top CMakeLists.txt).
 add_custom_command(TARGET mavloc-localize POST_BUILD COMMAND ${mavloc_runtime_check} VERBATIM)

@@ -342,7 +342,18 @@ void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTi
   }
   vo_ran_ = false;
   tracker_.Predict(frame.t_s, vo_);
+  // A frame that could not be read is reported as bad_frame, never with the
+  // predicted pose: an autopilot must not take a prediction for a measurement.
   last_vertical_applied_ = false;
+  last_had_fix_ = false;
+  last_decision_ = FixDecision::kPending;
+  if (!frame.bad) UpdateAndWriteRecord(frame, record);
+  const double before = (*times)[Stage::kTracking];
+  clock.Lap(times, Stage::kTracking);
+  record->ms += (*times)[Stage::kTracking] - before;
+}
+
+void TrackingStage::UpdateAndWriteRecord(const PreparedFrame& frame, PoseRecord* record) {
   if (use_vertical_ && last_vertical_.valid)
     last_vertical_applied_ = tracker_.UpdateVertical(last_vertical_.up_in_cam, last_vertical_.covariance);
   last_had_fix_ = record->status == PoseStatus::kOk && record->source == PoseSource::kGlobal && record->has_pose;
@@ -391,9 +402,6 @@ void TrackingStage::Fuse(const PreparedFrame& frame, PoseRecord* record, StageTi
       record->cutout.clear();
     }
   }
-  const double before = (*times)[Stage::kTracking];
-  clock.Lap(times, Stage::kTracking);
-  record->ms += (*times)[Stage::kTracking] - before;
 }
 
 }  // namespace mavloc

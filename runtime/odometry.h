@@ -151,6 +151,7 @@ class TrackingStage {
   void RunOdometry(const PreparedFrame& frame, StageTimes* times);
   // Fuses the frame's VO, its fix in *record (if status ok, source global)
   // and its magnetometer heading; rewrites *record once tracking (stage kTracking).
+  // A bad frame keeps its bad_frame record: the filter only moves to its time.
   void Fuse(const PreparedFrame& frame, PoseRecord* record, StageTimes* times);
 
   const Tracker& tracker() const { return tracker_; }
@@ -172,6 +173,9 @@ class TrackingStage {
   std::string Summary() const;
 
  private:
+  // Fuse's measurement updates and the record rewrite, for a readable frame.
+  void UpdateAndWriteRecord(const PreparedFrame& frame, PoseRecord* record);
+
   uint64_t seed_;
   bool feeds_prior_ = false;
   bool use_vertical_ = false;     // profile tracker_vertical: the tracker's tilt update

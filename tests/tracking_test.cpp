@@ -1582,8 +1582,10 @@ TEST(FrameOdometry, AnUnchainedStepWithFewInliersIsNotTrusted) {
 
 // Frames of the FeatureWorld flight through TrackingStage, with a "fix" from
 // the Localizer every 6th frame from frame 3 on (noisy truth), one wrong fix,
-// and the other frames failed (no_match) or corrupt (bad_frame).
-TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
+// and the other frames failed (no_match) or corrupt (bad_frame). Every
+// readable frame after initialisation gets a pose; the corrupt one keeps its
+// bad_frame row (never the predicted pose) and the track carries on past it.
+TEST(TrackingStage, EveryReadableFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);
   uint64_t rng = seed;
@@ -1632,6 +1634,12 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
     StageTimes times;
     stage.RunOdometry(frame, &times);
     stage.Fuse(frame, &record, &times);
+    if (frame.bad) {
+      EXPECT_EQ(record.status, PoseStatus::kBadFrame);
+      EXPECT_FALSE(record.has_pose);
+      EXPECT_TRUE(stage.tracker().tracking()) << "a corrupt frame must not end the track";
+      continue;
+    }
     if (!stage.tracker().tracking()) {
       EXPECT_EQ(first_tracked, -1) << "lost at frame " << k;
       continue;
@@ -1659,7 +1667,7 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   EXPECT_EQ(first_tracked, 9);  // the second fix (frame 9) starts the track
   EXPECT_EQ(global, 2);         // frames 9 and 21; 15 was wrong
   EXPECT_EQ(rejected, 1);
-  EXPECT_EQ(tracked, 24 - 9 - 2);
+  EXPECT_EQ(tracked, 24 - 9 - 2 - 1);  // less the two fixes and the corrupt frame 16
   // The run's summary counts the same decisions: frame 3 kept, 9 started
   // the track, 15 rejected, 21 accepted.
   EXPECT_EQ(stage.fix_decisions(FixDecision::kPending), 1);

@@ -20,24 +20,6 @@
 namespace mavloc {
 namespace fs = std::filesystem;
 
-namespace {
-
-// To 8-bit single channel, into out (reused when the size allows).
-void ToGray(const cv::Mat& image, cv::Mat* out) {
-  if (image.channels() == 1 && image.depth() == CV_8U) {
-    image.copyTo(*out);
-    return;
-  }
-  cv::Mat eight = image;
-  if (image.depth() != CV_8U) image.convertTo(eight, CV_8U, image.depth() == CV_16U ? 1.0 / 257.0 : 1.0);
-  if (eight.channels() == 3)
-    cv::cvtColor(eight, *out, cv::COLOR_BGR2GRAY);
-  else if (eight.channels() == 4)
-    cv::cvtColor(eight, *out, cv::COLOR_BGRA2GRAY);
-  else
-    eight.copyTo(*out);
-}
-}  // namespace
 
 // ---- flight folder ------------------------------------------------------------
 

@@ -370,7 +370,6 @@ void TrackingStage::UpdateAndWriteRecord(const PreparedFrame& frame, PoseRecord*
     last_had_fix_ = false;
     ++tilt_rejections_;
   }
-  last_decision_ = FixDecision::kPending;
   if (last_had_fix_) {
     Vec3 gps = Vec3::Zero();  // read only when have_gps
     const bool have_gps = GpsFixInWorld(geo_transform_, frame, &gps) == GpsFix::kInTile;

@@ -6,12 +6,15 @@
 #include <cstring>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "common/error.h"
 #include "common/tile_reader.h"
 #include "runtime/frame_source.h"
+#include "runtime/interrupt.h"
 #include "runtime/localizer.h"
 #include "runtime/mavlink/autopilot_link.h"
+#include "runtime/output_file.h"
 #include "runtime/pipeline.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
@@ -35,11 +38,29 @@ constexpr const char* kUsage =
     "  --mavlink LINK   send every pose to the autopilot and take its GPS, attitude and rangefinder as the\n"
     "                   frames' priors (docs/companion.md); --mavlink-out: ODOMETRY (default),\n"
     "                   VISION_POSITION_ESTIMATE or GPS_INPUT; ids default to the autopilot's system, component 197\n"
-    "exit status: 0 done, 1 output could not be written, 2 refused to start (bad arguments, tile, camera, profile)\n";
+    "  --out FILE       poses.csv, finished into place at the end; - for standard output (the timing table then\n"
+    "                   goes to stderr). Refused: a directory, device or other non-regular file, or one of the inputs\n"
+    "exit status: 0 done, 1 output refused or could not be written, 2 refused to start (bad arguments, tile,\n"
+    "camera, profile); ended by SIGINT, SIGTERM or SIGHUP: poses.csv finished with the rows so far, then the\n"
+    "program ends by that signal\n";
 
 int Refuse(const std::string& what) {
   std::fprintf(stderr, "mavloc-localize: %s\n", what.c_str());
   return 2;
+}
+
+// Every file the run reads, which the output must not be.
+std::vector<mavloc::RunInput> RunInputs(const std::string& db, const std::string& flight, const std::string& camera,
+                                        const std::string& profile) {
+  std::vector<mavloc::RunInput> inputs = {{db, "the tile (--db)"}};
+  if (!camera.empty()) inputs.push_back({camera, "the camera (--camera)"});
+  if (!profile.empty()) inputs.push_back({profile, "the profile (--profile)"});
+  if (!flight.empty()) {
+    inputs.push_back({flight + "/frames.csv", "the flight's frames.csv (--flight)"});
+    inputs.push_back({flight + "/camera.yaml", "the flight's camera.yaml (--flight)"});
+    inputs.push_back({flight + "/images", "an image of the flight (--flight)"});
+  }
+  return inputs;
 }
 
 }  // namespace
@@ -100,7 +121,20 @@ int main(int argc, char** argv) {
     return 2;
   }
 
+  InterruptFlag::Install();
+  std::unique_ptr<PosesSink> sink;
   try {
+    // ---- output: checked (and a dead run's rows finished) before anything is read ----
+    const std::vector<RunInput> inputs = RunInputs(db, flight, camera_path, profile_path);
+    const DeadRunOutput dead = FinishDeadRunsOutput(CheckOutputTarget(out, inputs));
+    if (!dead.finished_from.empty())
+      std::fprintf(stderr, "mavloc-localize: %s: finished the %lld rows of an interrupted run (%s) into it\n",
+                   out.c_str(), dead.finished_rows, dead.finished_from.c_str());
+    if (dead.removed > 0)
+      std::fprintf(stderr, "mavloc-localize: %s: removed %d temp file%s of older interrupted runs\n", out.c_str(),
+                   dead.removed, dead.removed == 1 ? "" : "s");
+    sink = std::make_unique<PosesSink>(out, inputs);
+
     // ---- profile ----
     RuntimeProfile profile;
     if (!profile_path.empty()) profile = RuntimeProfile::Load(profile_path);
@@ -129,7 +163,6 @@ int main(int argc, char** argv) {
 
     Localizer localizer(*tile, *camera, profile);
     FrontEnd front(*camera, profile, QueryFeatureOptionsForTile(*tile));
-    PosesSink sink(out);
     std::unique_ptr<mavlink::AutopilotLink> autopilot;
     if (mavlink_args.enabled()) {
       autopilot = std::make_unique<mavlink::AutopilotLink>(mavlink_args, localizer.geo_transform(),
@@ -148,12 +181,13 @@ int main(int argc, char** argv) {
     po.ring_slots = profile.ring_slots;
     po.verbose = verbose;
     po.output = autopilot ? autopilot->output() : nullptr;
+    po.interrupt = &InterruptFlag::received();
+    po.keep_going_without_output = autopilot != nullptr;
     TimingCounters counters;
     std::unique_ptr<TrackingStage> tracking;
     if (profile.tracking)
       tracking = std::make_unique<TrackingStage>(profile, *camera, localizer.undistorted(), localizer.geo_transform());
-    const PipelineStats stats = RunPipeline(*source, front, localizer, sink, profile, po, &counters, tracking.get());
-    sink.Close();
+    const PipelineStats stats = RunPipeline(*source, front, localizer, *sink, profile, po, &counters, tracking.get());
     if (autopilot) autopilot->Finish();
 
     std::fprintf(stderr, "mavloc-localize: %lld frames in %.2f s ->", stats.frames, stats.wall_s);
@@ -164,9 +198,20 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, " (source global %lld, tracked %lld)", stats.by_source[1], stats.by_source[2]);
     std::fprintf(stderr, "\n");
     if (tracking) std::fprintf(stderr, "mavloc-localize: tracker: %s\n", tracking->Summary().c_str());
-    std::fprintf(stderr, "mavloc-localize: wrote %s (%zu rows)\n", out.c_str(), sink.rows());
-    std::printf("%s", counters.Table().c_str());
+    sink->Close();
+    std::fprintf(stderr, "mavloc-localize: wrote %s (%zu rows)\n",
+                 sink->to_standard_output() ? "standard output" : out.c_str(), sink->rows());
+    std::fputs(counters.Table().c_str(), sink->to_standard_output() ? stderr : stdout);
+    if (stats.interrupted_by != 0) {
+      std::fprintf(stderr, "mavloc-localize: ended by signal %d (%s) after %lld frames\n", stats.interrupted_by,
+                   strsignal(stats.interrupted_by), stats.frames);
+      std::fflush(stdout);
+      InterruptFlag::RaiseAgain();
+    }
     return 0;
+  } catch (const OutputError& e) {
+    std::fprintf(stderr, "mavloc-localize: %s\n", e.what());
+    return 1;
   } catch (const InputError& e) {
     return Refuse(e.what());
   } catch (const std::exception& e) {

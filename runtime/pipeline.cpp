@@ -2,6 +2,7 @@
 
 #include <condition_variable>
 #include <cstdio>
+#include <cstring>
 #include <exception>
 #include <memory>
 #include <mutex>
@@ -31,10 +32,13 @@ class Emitter {
         localizer_.SetPrior(tracking_->tracker().world_from_cam(), frame.t_s);
     }
     StageClock clock;
-    if (sink_.Write(record_))
+    if (sink_.Write(record_)) {
       ++stats_->rows_written;
-    else
-      ++stats_->write_errors;
+    } else if (stats_->write_errors++ == 0) {
+      std::fprintf(stderr, "mavloc-localize: %s: write failed at frame %lld, after %zu rows: %s%s\n",
+                   sink_.path().c_str(), frame.frame_id, sink_.rows(), std::strerror(sink_.error_number()),
+                   options_.keep_going_without_output ? "; no more rows are written, the poses still go out" : "");
+    }
     if (options_.output) options_.output->Publish(frame, record_, tracking_);
     clock.Lap(&times, Stage::kOutput);
     times[Stage::kTotal] = record_.ms;
@@ -85,6 +89,12 @@ class Emitter {
   int logged_ = 0;
 };
 
+// Whether the run ends before the next frame is read.
+bool ShouldStop(const PipelineOptions& options, const PosesSink& sink) {
+  if (options.interrupt && options.interrupt->load(std::memory_order_relaxed) != 0) return true;
+  return sink.failed() && !options.keep_going_without_output;
+}
+
 // A fixed-capacity FIFO of slot indices (no allocation after construction).
 class IndexQueue {
  public:
@@ -126,13 +136,14 @@ PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& local
 
   if (options.threads <= 1) {
     PreparedFrame slot(profile.max_keypoints);
-    for (;;) {
+    while (!ShouldStop(options, sink)) {
       const FrameRead read = source.Next(&frame);
       if (read == FrameRead::kEnd) break;
       front.Prepare(read, frame, &slot);
       emitter.Emit(slot);
     }
     stats.wall_s = MsBetween(start, SteadyClock::now()) / 1000.0;
+    if (options.interrupt) stats.interrupted_by = options.interrupt->load();
     return stats;
   }
 
@@ -158,6 +169,7 @@ PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& local
           if (stop) break;
           index = free_slots.Pop();
         }
+        if (options.interrupt && options.interrupt->load(std::memory_order_relaxed) != 0) break;
         const FrameRead read = source.Next(&frame);
         if (read == FrameRead::kEnd) {
           std::lock_guard<std::mutex> lock(mutex);
@@ -197,8 +209,10 @@ PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& local
       {
         std::lock_guard<std::mutex> lock(mutex);
         free_slots.Push(index);
+        if (sink.failed() && !options.keep_going_without_output) stop = true;
       }
       slot_freed.notify_one();
+      if (stop) break;
     }
   } catch (...) {
     {
@@ -212,6 +226,7 @@ PipelineStats RunPipeline(FrameSource& source, FrontEnd& front, Localizer& local
   producer.join();
   if (producer_error) std::rethrow_exception(producer_error);
   stats.wall_s = MsBetween(start, SteadyClock::now()) / 1000.0;
+  if (options.interrupt) stats.interrupted_by = options.interrupt->load();
   return stats;
 }
 

@@ -22,8 +22,15 @@
 // thread timing except through deadlines that are actually hit; with
 // budget_ms = 0 (unlimited, mavloc-localize --deterministic) two runs give
 // identical poses.csv apart from the wall-time column `ms`.
+//
+// Ending early: when options.interrupt becomes nonzero (a signal,
+// runtime/interrupt.h) no further frame is read; the frames already read get
+// their rows. The first failed write of the sink is reported on stderr at
+// once and, unless options.keep_going_without_output, ends the run the same
+// way (nothing else would see the poses).
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <string>
 
@@ -43,6 +50,7 @@ struct PipelineStats {
   long long by_source[3] = {};  // indexed by PoseSource (none, global, tracked)
   long long rows_written = 0;
   long long write_errors = 0;
+  int interrupted_by = 0;  // the signal that ended the run early, 0 if none
   double wall_s = 0;
 };
 
@@ -52,6 +60,8 @@ struct PipelineOptions {
   int max_logged_messages = 10;  // bad-frame messages printed to stderr, then only counted
   bool verbose = false;          // one line per frame on stderr
   PoseOutput* output = nullptr;  // also gets every row (nullable): the autopilot link
+  const std::atomic<int>* interrupt = nullptr;  // nonzero: end after the frames already read
+  bool keep_going_without_output = false;       // a failed sink does not end the run (the autopilot link)
 };
 
 // A recorded source's frame taken by the solver at `now`: its capture time

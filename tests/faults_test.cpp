@@ -1,0 +1,434 @@
+// Hostile input and faults against the built programs and the libraries
+// behind them: outputs that must not be replaced, interrupted runs, a full
+// disk, out-of-range numbers on the command line and in files.
+// Each test names the promise of the docs it holds the program to.
+#include <gtest/gtest.h>
+
+#include <csignal>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/file.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "builder/tile_writer.h"
+#include "common/dataset_io.h"
+#include "common/random.h"
+#include "runtime/output_file.h"
+#include "runtime/poses_sink.h"
+#include "tests/test_util.h"
+
+extern char** environ;
+
+namespace mavloc {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::ReadText;
+using testing::ScratchDir;
+using testing::WriteText;
+
+const std::string kLocalize = std::string(MAVLOC_BIN_DIR) + "/mavloc-localize";
+
+// A small tile (two cutouts of random features) and a flight folder of
+// `frames` rows that all show the same noise image: enough for the program
+// to run frame after frame (no fixes; every row says why).
+struct RunFiles {
+  std::string tile, flight;
+};
+
+RunFiles MakeRun(const ScratchDir& dir, int frames) {
+  TileContent c;
+  c.origin = Vec3(683000.0, 247000.0, 400.0);
+  c.descriptor_type = fb::DescriptorType::OrbBinary;
+  c.descriptor_bytes = 64;
+  uint64_t rng = 20;
+  for (int k = 0; k < 2; ++k) {
+    TileContentPanorama pano;
+    pano.id = "pano" + std::to_string(k);
+    pano.world_from_pano.position = c.origin + Vec3(20.0 * k, 0, 2.5);
+    pano.geotag_world_from_pano = pano.world_from_pano;
+    c.panoramas.push_back(pano);
+    TileContentCutout cut;
+    cut.id = pano.id + "_y000_p00";
+    cut.panorama = static_cast<uint32_t>(k);
+    cut.hfov_deg = 90;
+    cut.width = 640;
+    cut.height = 360;
+    cut.fx = cut.fy = 320;
+    cut.cx = 319.5;
+    cut.cy = 179.5;
+    cut.world_from_cam.position = pano.world_from_pano.position;
+    cut.feature_begin = static_cast<uint32_t>(c.keypoints.size());
+    cut.feature_count = 40;
+    for (int i = 0; i < 40; ++i) {
+      TileKeypoint kp;
+      kp.x = static_cast<float>(RandomUniform(rng, 0, 639));
+      kp.y = static_cast<float>(RandomUniform(rng, 0, 359));
+      kp.size = 31;
+      kp.response = 1;
+      c.keypoints.push_back(kp);
+      for (int b = 0; b < 64; ++b) c.descriptors.push_back(static_cast<uint8_t>(RandomU64(rng)));
+      c.points3d.push_back(TilePoint3f{static_cast<float>(20.0 * k + RandomUniform(rng, -5, 5)), 15.0f,
+                                       static_cast<float>(RandomUniform(rng, 0, 10))});
+    }
+    c.cutouts.push_back(cut);
+  }
+  RunFiles run;
+  run.tile = dir.File("tile.mavdb");
+  WriteTile(run.tile, c);
+  run.flight = dir.File("flight");
+  fs::create_directories(fs::path(run.flight) / "images");
+  CameraInfo camera;
+  camera.camera = PinholeCamera::Centred(640, 360, 80);
+  WriteCameraYaml(run.flight + "/camera.yaml", camera);
+  cv::Mat image(360, 640, CV_8UC1);
+  cv::randu(image, 0, 255);
+  cv::imwrite(run.flight + "/images/f.png", image);
+  std::vector<FrameRecord> rows;
+  for (int i = 0; i < frames; ++i) {
+    FrameRecord r;
+    r.frame_id = i;
+    r.t_s = 0.1 * i;
+    r.image = "f.png";
+    rows.push_back(r);
+  }
+  WriteFrames(run.flight + "/frames.csv", rows);
+  return run;
+}
+
+struct Outcome {
+  int exit_code = -1;  // -1 when ended by a signal
+  int signal = 0;
+  std::string log;     // stderr
+  std::string out;     // stdout
+};
+
+// Runs a shell command line with stdout and stderr captured.
+Outcome Shell(const ScratchDir& dir, const std::string& command) {
+  const std::string out = dir.File("stdout.txt"), err = dir.File("stderr.txt");
+  const int rc = std::system((command + " > " + out + " 2> " + err).c_str());
+  Outcome o;
+  if (WIFEXITED(rc)) o.exit_code = WEXITSTATUS(rc);
+  o.log = ReadText(err);
+  o.out = ReadText(out);
+  return o;
+}
+
+std::string LocalizeCommand(const RunFiles& run, const std::string& out, const std::string& extra = "") {
+  return kLocalize + " --db " + run.tile + " --flight " + run.flight + " --out " + out + " --threads 1 " + extra;
+}
+
+std::vector<std::string> Lines(const std::string& text) {
+  std::vector<std::string> lines;
+  size_t from = 0;
+  for (size_t to; (to = text.find('\n', from)) != std::string::npos; from = to + 1)
+    lines.push_back(text.substr(from, to - from));
+  if (from < text.size()) lines.push_back(text.substr(from));
+  return lines;
+}
+
+// Files in the folder whose name contains ".tmp-".
+std::vector<std::string> TempFiles(const fs::path& folder) {
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(folder))
+    if (e.path().filename().string().find(".tmp-") != std::string::npos) names.push_back(e.path().string());
+  return names;
+}
+
+#define SKIP_WITHOUT(program) \
+  if (!fs::exists(program)) GTEST_SKIP() << program << " not built"
+
+// ---- --out: what may be replaced -----------------------------------------------------------
+
+// An output that is not a regular file, or that is one of the run's inputs,
+// is refused at start with exit status 1 and a message naming it; it is left
+// as it was.
+TEST(FaultsOutput, NonRegularFilesAndInputsAreRefusedAtStartAndLeftAlone) {
+  SKIP_WITHOUT(kLocalize);
+  ScratchDir dir("out_refused");
+  const RunFiles run = MakeRun(dir, 3);
+  ASSERT_EQ(mkfifo(dir.File("fifo").c_str(), 0600), 0);
+  fs::create_symlink(dir.File("fifo"), dir.File("link_to_fifo"));
+  fs::create_symlink(dir.File("absent"), dir.File("dangling"));
+  fs::create_directories(dir.File("folder"));
+  fs::create_hard_link(run.tile, dir.File("tile_link.mavdb"));
+  const std::string tile_bytes = ReadText(run.tile);
+  struct Case {
+    std::string out, needle;
+  } cases[] = {
+      {dir.File("folder"), "is a directory"},
+      {dir.File("fifo"), "is a FIFO"},
+      {dir.File("link_to_fifo"), "is a FIFO"},
+      {dir.File("dangling"), "dangling symbolic link"},
+      {dir.File("no/such/folder/poses.csv"), "does not exist"},
+      {run.tile, "is the tile (--db)"},
+      {dir.File("tile_link.mavdb"), "is the tile (--db)"},
+      {run.flight + "/frames.csv", "is the flight's frames.csv"},
+      {run.flight + "/camera.yaml", "is the flight's camera.yaml"},
+      {run.flight + "/images/f.png", "is an image of the flight"},
+  };
+  for (const Case& c : cases) {
+    const Outcome o = Shell(dir, LocalizeCommand(run, c.out));
+    EXPECT_EQ(o.exit_code, 1) << c.out << "\n" << o.log;
+    EXPECT_NE(o.log.find(c.out), std::string::npos) << o.log;
+    EXPECT_NE(o.log.find(c.needle), std::string::npos) << c.needle << " in\n" << o.log;
+    EXPECT_EQ(Lines(o.log).size(), 1u) << "one clear message:\n" << o.log;
+  }
+  // --camera and --profile files are inputs too.
+  WriteText(dir.File("profile.yaml"), "threads: 1\n");
+  const Outcome p = Shell(dir, LocalizeCommand(run, dir.File("profile.yaml"), "--profile " + dir.File("profile.yaml")));
+  EXPECT_EQ(p.exit_code, 1);
+  EXPECT_NE(p.log.find("is the profile (--profile)"), std::string::npos) << p.log;
+  const Outcome k = Shell(dir, LocalizeCommand(run, dir.File("cam.yaml"), "--camera " + run.flight + "/camera.yaml"));
+  EXPECT_EQ(k.exit_code, 0) << k.log;  // a new file beside the inputs is fine
+  const Outcome k2 = Shell(dir, LocalizeCommand(run, run.flight + "/camera.yaml", "--camera " + run.flight + "/camera.yaml"));
+  EXPECT_EQ(k2.exit_code, 1) << k2.log;
+  EXPECT_NE(k2.log.find("is the camera (--camera)"), std::string::npos) << k2.log;
+
+  // Left as they were: the FIFO and the links are still what they were, the tile is intact.
+  EXPECT_TRUE(fs::is_fifo(fs::symlink_status(dir.File("fifo"))));
+  EXPECT_TRUE(fs::is_symlink(fs::symlink_status(dir.File("link_to_fifo"))));
+  EXPECT_TRUE(fs::is_symlink(fs::symlink_status(dir.File("dangling"))));
+  EXPECT_TRUE(ReadText(run.tile) == tile_bytes) << "the tile was changed";
+  EXPECT_TRUE(TempFiles(dir.path()).empty());
+}
+
+// A symbolic link to a regular file is written through: the link stays.
+TEST(FaultsOutput, ALinkToARegularFileIsWrittenThrough) {
+  SKIP_WITHOUT(kLocalize);
+  ScratchDir dir("out_link");
+  const RunFiles run = MakeRun(dir, 3);
+  fs::create_directories(dir.File("logs"));
+  WriteText(dir.File("logs/poses.csv"), "old\n");
+  fs::create_symlink(dir.File("logs/poses.csv"), dir.File("poses.csv"));
+  const Outcome o = Shell(dir, LocalizeCommand(run, dir.File("poses.csv")));
+  ASSERT_EQ(o.exit_code, 0) << o.log;
+  EXPECT_TRUE(fs::is_symlink(fs::symlink_status(dir.File("poses.csv"))));
+  EXPECT_EQ(ReadPoses(dir.File("logs/poses.csv")).size(), 3u);
+  EXPECT_TRUE(TempFiles(dir.path()).empty());
+  EXPECT_TRUE(TempFiles(dir.path() / "logs").empty());
+}
+
+// --out - writes the table to standard output (the timing table then goes
+// to stderr), nothing to the folder.
+TEST(FaultsOutput, DashIsStandardOutput) {
+  SKIP_WITHOUT(kLocalize);
+  ScratchDir dir("out_stdout");
+  const RunFiles run = MakeRun(dir, 4);
+  const Outcome o = Shell(dir, LocalizeCommand(run, "-"));
+  ASSERT_EQ(o.exit_code, 0) << o.log;
+  const std::vector<std::string> lines = Lines(o.out);
+  ASSERT_EQ(lines.size(), 5u) << o.out;
+  EXPECT_EQ(lines[0], PosesHeader());
+  EXPECT_EQ(lines[1].rfind("0,", 0), 0u) << lines[1];
+  EXPECT_EQ(lines[4].rfind("3,", 0), 0u) << lines[4];
+  EXPECT_NE(o.log.find("wrote standard output (4 rows)"), std::string::npos) << o.log;
+  EXPECT_NE(o.log.find("capture"), std::string::npos) << "the timing table on stderr:\n" << o.log;
+  EXPECT_FALSE(fs::exists(dir.File("-")));
+}
+
+// ---- rows as the run goes; interrupted runs ------------------------------------------------
+
+// Each row is in the temp file as soon as Write returns (a power cut keeps
+// it); Close renames it into place.
+TEST(FaultsOutput, RowsAreInTheFileAsTheRunGoes) {
+  ScratchDir dir("out_rows");
+  const std::string out = dir.File("poses.csv");
+  PosesSink sink(out);
+  const std::string tmp = TempOutputPath(out);
+  for (int i = 0; i < 3; ++i) {
+    PoseRecord r;
+    r.frame_id = i;
+    r.status = PoseStatus::kNoMatch;
+    ASSERT_TRUE(sink.Write(r));
+    const std::vector<std::string> lines = Lines(ReadText(tmp));
+    ASSERT_EQ(lines.size(), static_cast<size_t>(i + 2));
+    EXPECT_EQ(lines.back().rfind(std::to_string(i) + ",", 0), 0u);
+  }
+  EXPECT_FALSE(fs::exists(out));
+  sink.Close();
+  EXPECT_EQ(ReadPoses(out).size(), 3u);
+  EXPECT_TRUE(TempFiles(dir.path()).empty());
+}
+
+// Starts a shell command line that execs the program (so the pid is the program's).
+pid_t Spawn(const std::string& command) {
+  pid_t pid = 0;
+  const std::string exec_command = "exec " + command;
+  const char* argv[] = {"/bin/sh", "-c", exec_command.c_str(), nullptr};
+  if (posix_spawn(&pid, "/bin/sh", nullptr, nullptr, const_cast<char**>(argv), environ) != 0) return -1;
+  return pid;
+}
+
+// Waits until the file has at least `lines` lines (or 60 s).
+bool WaitForLines(const std::string& path, size_t lines) {
+  for (int i = 0; i < 6000; ++i) {
+    if (fs::exists(path) && Lines(ReadText(path)).size() >= lines) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return false;
+}
+
+// SIGINT, SIGTERM, SIGHUP: the rows so far are finished into poses.csv (no
+// temp file left) and the program ends by that signal.
+TEST(FaultsOutput, SignalsFinishTheOutputWithTheRowsSoFar) {
+  SKIP_WITHOUT(kLocalize);
+  ScratchDir dir("out_signal");
+  const RunFiles run = MakeRun(dir, 3000);
+  for (const int number : {SIGINT, SIGTERM, SIGHUP}) {
+    for (const int threads : {1, 2}) {
+      SCOPED_TRACE(std::string(strsignal(number)) + ", threads " + std::to_string(threads));
+      const std::string out = dir.File("poses.csv");
+      fs::remove(out);
+      const pid_t pid = Spawn(LocalizeCommand(run, out, "--threads " + std::to_string(threads)) + " 2> " +
+                              dir.File("log.txt") + " > /dev/null");
+      ASSERT_GT(pid, 0);
+      ASSERT_TRUE(WaitForLines(out + ".tmp-" + std::to_string(pid), 4)) << ReadText(dir.File("log.txt"));
+      ASSERT_EQ(::kill(pid, number), 0);
+      int status = 0;
+      ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+      EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == number) << status << ReadText(dir.File("log.txt"));
+      const std::vector<PoseRecord> rows = ReadPoses(out);
+      EXPECT_GE(rows.size(), 3u);
+      EXPECT_LT(rows.size(), 3000u);
+      for (size_t i = 0; i < rows.size(); ++i) EXPECT_EQ(rows[i].frame_id, static_cast<long long>(i));
+      EXPECT_TRUE(TempFiles(dir.path()).empty());
+      EXPECT_NE(ReadText(dir.File("log.txt")).find("ended by signal"), std::string::npos);
+    }
+  }
+}
+
+// A run killed outright (SIGKILL: no clean end) leaves its temp file with
+// its complete rows; the next run with the same --out finishes it into
+// place before it starts, even if it then refuses to run.
+TEST(FaultsOutput, TheNextRunFinishesAKilledRunsRows) {
+  SKIP_WITHOUT(kLocalize);
+  ScratchDir dir("out_killed");
+  const RunFiles run = MakeRun(dir, 3000);
+  const std::string out = dir.File("poses.csv");
+  const pid_t pid = Spawn(LocalizeCommand(run, out) + " 2> /dev/null > /dev/null");
+  ASSERT_GT(pid, 0);
+  const std::string tmp = out + ".tmp-" + std::to_string(pid);
+  ASSERT_TRUE(WaitForLines(tmp, 4));
+  ASSERT_EQ(::kill(pid, SIGKILL), 0);
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(fs::exists(tmp));
+  const size_t rows_done = Lines(ReadText(tmp)).size() - 1;
+  // An older dead run's file, and half a row at the end of the killed one's.
+  WriteText(out + ".tmp-1", PosesHeader() + "\n");
+  fs::last_write_time(out + ".tmp-1", fs::last_write_time(tmp) - std::chrono::hours(1));
+  { std::ofstream(tmp, std::ios::app) << "123,4.5,o"; }
+  // The next run is refused (no such tile), but first it finishes the dead one's rows.
+  const Outcome o = Shell(dir, kLocalize + " --db " + dir.File("absent.mavdb") + " --flight " + run.flight +
+                                    " --out " + out);
+  EXPECT_EQ(o.exit_code, 2) << o.log;
+  EXPECT_NE(o.log.find("finished the " + std::to_string(rows_done) + " rows of an interrupted run"), std::string::npos)
+      << o.log;
+  const std::vector<PoseRecord> rows = ReadPoses(out);
+  EXPECT_EQ(rows.size(), rows_done);
+  EXPECT_TRUE(TempFiles(dir.path()).empty());
+}
+
+// A temp file whose run is alive (it holds the lock) is left alone.
+TEST(FaultsOutput, ALiveRunsTempFileIsLeftAlone) {
+  ScratchDir dir("out_live");
+  const std::string out = dir.File("poses.csv");
+  const std::string other = out + ".tmp-77";
+  WriteText(other, PosesHeader() + "\n1,0.1,no_match\n");
+  const int fd = ::open(other.c_str(), O_RDWR);
+  ASSERT_EQ(::flock(fd, LOCK_EX | LOCK_NB), 0);
+  const DeadRunOutput d = FinishDeadRunsOutput(out);
+  EXPECT_TRUE(d.finished_from.empty());
+  EXPECT_EQ(d.removed, 0);
+  EXPECT_TRUE(fs::exists(other));
+  EXPECT_FALSE(fs::exists(out));
+  ::close(fd);  // the run "dies"
+  const DeadRunOutput after = FinishDeadRunsOutput(out);
+  EXPECT_EQ(after.finished_from, other);
+  EXPECT_EQ(after.finished_rows, 1);
+  EXPECT_FALSE(fs::exists(other));
+  EXPECT_EQ(ReadText(out), PosesHeader() + "\n1,0.1,no_match\n");
+}
+
+// ---- a full disk ------------------------------------------------------------------------
+
+// A failed write (here a file size limit, EFBIG, as a full disk gives
+// ENOSPC) is found at that row: the rows before it stay, nothing after it
+// is written, Close puts them in place and throws.
+TEST(FaultsOutput, AFailedWriteIsFoundAtOnceAndTheRowsBeforeItStay) {
+  ScratchDir dir("out_full_sink");
+  const std::string out = dir.File("poses.csv");
+  rlimit old;
+  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
+  const auto old_handler = std::signal(SIGXFSZ, SIG_IGN);
+  PosesSink sink(out);
+  rlimit small = old;
+  small.rlim_cur = 2000;
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+  int first_failure = -1;
+  for (int i = 0; i < 100; ++i) {
+    PoseRecord r;
+    r.frame_id = i;
+    r.status = PoseStatus::kNoMatch;
+    if (!sink.Write(r)) {
+      first_failure = i;
+      break;
+    }
+  }
+  setrlimit(RLIMIT_FSIZE, &old);
+  std::signal(SIGXFSZ, old_handler);
+  ASSERT_GT(first_failure, 0);
+  EXPECT_TRUE(sink.failed());
+  EXPECT_EQ(sink.rows(), static_cast<size_t>(first_failure));
+  PoseRecord later;
+  EXPECT_FALSE(sink.Write(later)) << "nothing is written after a failed write";
+  try {
+    sink.Close();
+    ADD_FAILURE() << "Close after a failed write must throw";
+  } catch (const OutputError& e) {
+    EXPECT_NE(std::string(e.what()).find("write failed after " + std::to_string(first_failure) + " rows"),
+              std::string::npos)
+        << e.what();
+  }
+  const std::string text = ReadText(out);
+  EXPECT_EQ(text.back(), '\n') << "no half row";
+  EXPECT_EQ(ReadPoses(out).size(), static_cast<size_t>(first_failure));
+  EXPECT_TRUE(TempFiles(dir.path()).empty());
+}
+
+// The program stops at the first failed write with a message naming the
+// file and exits 1; poses.csv holds the rows before it.
+TEST(FaultsOutput, TheProgramStopsAtTheFirstFailedWrite) {
+  SKIP_WITHOUT(kLocalize);
+  ScratchDir dir("out_full");
+  const RunFiles run = MakeRun(dir, 200);
+  const std::string out = dir.File("poses.csv");
+  // ulimit -f counts 1024-byte blocks: room for the header and a few rows.
+  const Outcome o = Shell(dir, "ulimit -f 2; " + LocalizeCommand(run, out));
+  EXPECT_EQ(o.exit_code, 1) << o.log;
+  EXPECT_NE(o.log.find(out + ": write failed at frame"), std::string::npos) << o.log;
+  EXPECT_NE(o.log.find("File too large"), std::string::npos) << o.log;
+  const std::vector<PoseRecord> rows = ReadPoses(out);
+  EXPECT_GT(rows.size(), 0u);
+  EXPECT_LT(rows.size(), 50u);
+  EXPECT_NE(o.log.find(std::to_string(rows.size() + 1) + " frames in"), std::string::npos)
+      << "the run ends at the failed row:\n" << o.log;
+  EXPECT_TRUE(TempFiles(dir.path()).empty());
+}
+
+}  // namespace
+}  // namespace mavloc

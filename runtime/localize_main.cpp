@@ -1,8 +1,10 @@
 // mavloc-localize: maps a tile, turns camera frames into global poses with
 // uncertainty under a time budget, writes poses.csv (docs/dataset.md#poses)
 // and prints the per-stage timing table at the end. See docs/runtime.md.
+#include <charconv>
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
 #include <cstring>
 #include <memory>
 #include <string>
@@ -33,7 +35,7 @@ constexpr const char* kUsage =
     "  --camera FILE    camera.yaml; overrides the flight folder's\n"
     "  --profile FILE   runtime profile (firmware_cfg/profiles/default.yaml documents the default)\n"
     "  --deterministic  budget 0 (unlimited): identical output for a fixed seed whatever the timing\n"
-    "  --threads, --budget-ms, --seed override the profile\n"
+    "  --threads, --budget-ms, --seed override the profile (whole numbers of the field's type, in its range)\n"
     "  --max-frames N   stop after N frames (live camera)\n"
     "  --mavlink LINK   send every pose to the autopilot and take its GPS, attitude and rangefinder as the\n"
     "                   frames' priors (docs/companion.md); --mavlink-out: ODOMETRY (default),\n"
@@ -47,6 +49,13 @@ constexpr const char* kUsage =
 int Refuse(const std::string& what) {
   std::fprintf(stderr, "mavloc-localize: %s\n", what.c_str());
   return 2;
+}
+
+// The command-line option of a profile field: budget_ms -> budget-ms.
+std::string OptionName(std::string key) {
+  for (char& c : key)
+    if (c == '_') c = '-';
+  return key;
 }
 
 // Every file the run reads, which the output must not be.
@@ -69,9 +78,8 @@ int main(int argc, char** argv) {
   using namespace mavloc;
   std::string db, flight, v4l2, out, camera_path, profile_path;
   bool deterministic = false, verbose = false;
-  int threads = -1;
-  double budget_ms = -1;
-  long long seed = -1, max_frames = 0;
+  std::vector<std::pair<std::string, std::string>> overrides;  // profile field, text
+  long long max_frames = 0;
   mavlink::AutopilotLinkArgs mavlink_args;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -82,11 +90,14 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    auto number = [&](const std::string& text) -> double {
-      char* end = nullptr;
-      const double v = std::strtod(text.c_str(), &end);
-      if (text.empty() || *end != '\0') {
-        std::fprintf(stderr, "mavloc-localize: %s needs a number, not '%s'\n", a.c_str(), text.c_str());
+    // A whole decimal integer in [lo, hi], else a refusal naming the option.
+    auto integer = [&](const std::string& text, long long lo, long long hi) -> long long {
+      long long v = 0;
+      const char* end = text.data() + text.size();
+      const auto [ptr, ec] = std::from_chars(text.data(), end, v);
+      if (text.empty() || ec != std::errc() || ptr != end || v < lo || v > hi) {
+        std::fprintf(stderr, "mavloc-localize: %s needs an integer in [%lld, %lld], not '%s'\n", a.c_str(), lo, hi,
+                     text.c_str());
         std::exit(2);
       }
       return v;
@@ -99,14 +110,14 @@ int main(int argc, char** argv) {
     else if (a == "--profile") profile_path = value();
     else if (a == "--deterministic") deterministic = true;
     else if (a == "--verbose") verbose = true;
-    else if (a == "--threads") threads = static_cast<int>(number(value()));
-    else if (a == "--budget-ms") budget_ms = number(value());
-    else if (a == "--seed") seed = static_cast<long long>(number(value()));
-    else if (a == "--max-frames") max_frames = static_cast<long long>(number(value()));
+    else if (a == "--threads") overrides.emplace_back("threads", value());
+    else if (a == "--budget-ms") overrides.emplace_back("budget_ms", value());
+    else if (a == "--seed") overrides.emplace_back("seed", value());
+    else if (a == "--max-frames") max_frames = integer(value(), 1, std::numeric_limits<long long>::max());
     else if (a == "--mavlink") mavlink_args.spec = value();
     else if (a == "--mavlink-out") mavlink_args.output = value();
-    else if (a == "--mavlink-sysid") mavlink_args.system_id = static_cast<int>(number(value()));
-    else if (a == "--mavlink-compid") mavlink_args.component_id = static_cast<int>(number(value()));
+    else if (a == "--mavlink-sysid") mavlink_args.system_id = static_cast<int>(integer(value(), 1, 255));
+    else if (a == "--mavlink-compid") mavlink_args.component_id = static_cast<int>(integer(value(), 1, 255));
     else if (a == "-h" || a == "--help") {
       std::fputs(kUsage, stdout);
       return 0;
@@ -138,9 +149,10 @@ int main(int argc, char** argv) {
     // ---- profile ----
     RuntimeProfile profile;
     if (!profile_path.empty()) profile = RuntimeProfile::Load(profile_path);
-    if (threads >= 0) profile.threads = threads;
-    if (budget_ms >= 0) profile.budget_ms = budget_ms;
-    if (seed >= 0) profile.seed = static_cast<uint64_t>(seed);
+    for (const auto& [key, text] : overrides) {
+      const std::string why = profile.Set(key, text);
+      if (!why.empty()) return Refuse("--" + OptionName(key) + ": " + why);
+    }
     if (deterministic) profile.budget_ms = 0;
     const std::string why = profile.Check();
     if (!why.empty()) return Refuse("profile: " + why);

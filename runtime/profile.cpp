@@ -1,6 +1,7 @@
 #include "runtime/profile.h"
 
 #include <array>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -213,6 +214,45 @@ RuntimeProfile RuntimeProfile::Load(const std::string& path) {
   const std::string why = p.Check();
   if (!why.empty()) throw InputError(path, why);
   return p;
+}
+
+namespace {
+template <typename T>
+bool ParseWhole(const std::string& text, T* v) {
+  const char* end = text.data() + text.size();
+  const auto [ptr, ec] = std::from_chars(text.data(), end, *v);
+  return !text.empty() && ec == std::errc() && ptr == end;
+}
+}  // namespace
+
+std::string RuntimeProfile::Set(const std::string& key, const std::string& text) {
+  for (const ProfileField& f : kFields) {
+    if (key != f.key) continue;
+    return std::visit(
+        [&](auto member) -> std::string {
+          using T = std::decay_t<decltype(this->*member)>;
+          if constexpr (std::is_same_v<T, std::string>) {
+            this->*member = text;
+          } else if constexpr (std::is_same_v<T, bool>) {
+            if (text != "true" && text != "false") return key + " must be true or false, not '" + text + "'";
+            this->*member = text == "true";
+          } else if constexpr (std::is_floating_point_v<T>) {
+            T v = 0;
+            if (!ParseWhole(text, &v) || !std::isfinite(v)) return key + " must be a finite number, not '" + text + "'";
+            this->*member = v;
+          } else {
+            T v = 0;  // int, or the uint64_t seed (from_chars refuses a sign for unsigned)
+            if (!ParseWhole(text, &v))
+              return key + " must be " + (std::is_signed_v<T> ? "an integer" : "a non-negative integer") +
+                     " in the type's range, not '" + text + "'";
+            this->*member = v;
+          }
+          const std::string why = RangeError(f, *this);
+          return why;
+        },
+        f.member);
+  }
+  return "unknown profile field '" + key + "'";
 }
 
 std::string RuntimeProfile::ToYaml() const {

@@ -225,6 +225,11 @@ struct RuntimeProfile {
   // Reads a YAML file; keys absent from it keep the defaults. Unknown keys,
   // wrong types and a failing Check() throw InputError(path, what).
   static RuntimeProfile Load(const std::string& path);
+  // Sets one field from text (a command-line override). The text must be of
+  // the field's type, whole: an integer for int fields and the seed (>= 0),
+  // a finite number for reals, true/false, a string; the range is Check()'s.
+  // Empty if set, else the reason (names the key and the text).
+  std::string Set(const std::string& key, const std::string& text);
   // The profile as YAML text (the default.yaml format: sections, and each
   // field's unit and range as a comment).
   std::string ToYaml() const;

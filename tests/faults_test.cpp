@@ -430,5 +430,39 @@ TEST(FaultsOutput, TheProgramStopsAtTheFirstFailedWrite) {
   EXPECT_TRUE(TempFiles(dir.path()).empty());
 }
 
+// ---- command-line numbers ------------------------------------------------------------------
+
+// Every numeric option is a whole number of its type inside the profile
+// field's range (or the option's own); anything else is refused before the
+// run with the option named, exit 2, and nothing written.
+TEST(FaultsArguments, OutOfRangeAndIllFormedNumbersAreRefused) {
+  SKIP_WITHOUT(kLocalize);
+  ScratchDir dir("args");
+  const RunFiles run = MakeRun(dir, 2);
+  const std::string out = dir.File("poses.csv");
+  const std::vector<std::pair<std::string, std::string>> refused = {
+      {"--threads nan", "--threads"},       {"--threads 1e20", "--threads"},   {"--threads 3", "threads must be in [1, 2]"},
+      {"--threads 1.5", "--threads"},       {"--threads ''", "--threads"},     {"--seed -1", "--seed"},
+      {"--seed 1e3", "--seed"},             {"--seed 99999999999999999999", "--seed"},
+      {"--budget-ms nan", "--budget-ms"},   {"--budget-ms -5", "budget_ms must be >= 0"},
+      {"--budget-ms inf", "--budget-ms"},   {"--budget-ms 5ms", "--budget-ms"},
+      {"--max-frames -3", "--max-frames"},  {"--max-frames 0", "--max-frames"},
+      {"--max-frames 2.5", "--max-frames"}, {"--mavlink-sysid 300", "--mavlink-sysid"},
+      {"--mavlink-compid -1", "--mavlink-compid"},
+  };
+  for (const auto& [args, needle] : refused) {
+    const Outcome o = Shell(dir, LocalizeCommand(run, out) + " " + args);
+    EXPECT_EQ(o.exit_code, 2) << args << "\n" << o.log;
+    EXPECT_NE(o.log.find(needle), std::string::npos) << args << ": " << o.log;
+    EXPECT_FALSE(fs::exists(out)) << args;
+    EXPECT_TRUE(TempFiles(dir.path()).empty()) << args;
+  }
+  // The bounds themselves are taken.
+  const Outcome o = Shell(dir, LocalizeCommand(run, out) + " --threads 2 --budget-ms 0 --seed 18446744073709551615");
+  EXPECT_EQ(o.exit_code, 0) << o.log;
+  EXPECT_NE(o.log.find("seed 18446744073709551615"), std::string::npos) << o.log;
+  EXPECT_NE(o.log.find("2 threads"), std::string::npos) << o.log;
+}
+
 }  // namespace
 }  // namespace mavloc

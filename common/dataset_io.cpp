@@ -1,5 +1,6 @@
 #include "common/dataset_io.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -7,6 +8,7 @@
 
 #include "common/csv.h"
 #include "common/error.h"
+#include "common/yaml_keys.h"
 
 namespace mavloc {
 namespace {
@@ -210,18 +212,69 @@ void WritePanoramaIndex(const std::string& path, const std::vector<PanoramaGeota
 }
 
 // ---- camera.yaml -----------------------------------------------------------
+namespace {
+
+// Where a number of camera.yaml must lie (docs/dataset.md): the image size
+// of any drone camera, a focal length between a 0.6 and a 169 degree field
+// of view, the principal point inside the image, and distortion a real lens
+// has.
+constexpr int kMinImageSide = 16, kMaxImageSide = 8192;
+constexpr double kMinFocalPerWidth = 0.05, kMaxFocalPerWidth = 100;
+constexpr double kMaxRadialCoefficient = 50, kMaxTangentialCoefficient = 0.5;
+
+void CheckCameraNumber(const std::string& path, const std::string& what, double v, double lo, double hi) {
+  if (!(v >= lo && v <= hi))
+    throw InputError(path, what + " = " + FormatDouble(v) + " is outside [" + FormatDouble(lo) + ", " +
+                               FormatDouble(hi) + "]");
+}
+
+// The radial distortion r -> r (1 + k1 r^2 + k2 r^4 + k3 r^6) must keep
+// increasing out to the farthest image corner, else the undistortion folds
+// the image over itself.
+void CheckRadialDistortion(const std::string& path, const PinholeCamera& c) {
+  double corner = 0;
+  for (const double u : {0.0, static_cast<double>(c.width)})
+    for (const double v : {0.0, static_cast<double>(c.height)})
+      corner = std::max(corner, std::hypot((u - c.cx) / c.fx, (v - c.cy) / c.fy));
+  const double k1 = c.dist[0], k2 = c.dist[1], k3 = c.dist[4];
+  constexpr double kStep = 1e-3, kMaxRadius = 20;
+  for (double r = 0; r <= kMaxRadius; r += kStep) {
+    const double r2 = r * r;
+    if (r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) >= corner) return;
+    if (1 + r2 * (3 * k1 + r2 * (5 * k2 + r2 * 7 * k3)) <= 0)
+      throw InputError(path, "distortion_coefficients fold the image: the radial distortion stops increasing at "
+                             "normalised radius " + FormatDouble(std::round(r * 1000) / 1000) +
+                             ", inside the image (its corner at " + FormatDouble(std::round(corner * 1000) / 1000) + ")");
+  }
+  throw InputError(path, "distortion_coefficients never reach the image corner (normalised radius " +
+                             FormatDouble(std::round(corner * 1000) / 1000) + ")");
+}
+
+int ReadImageSide(const cv::FileStorage& fs, const std::string& path, const char* key) {
+  const int v = ReadPositiveInt(fs, path, key);
+  CheckCameraNumber(path, key, v, kMinImageSide, kMaxImageSide);
+  return v;
+}
+
+}  // namespace
+
 CameraInfo ReadCameraYaml(const std::string& path) {
+  RefuseDuplicateYamlKeys(path);
   cv::FileStorage fs = OpenStorage(path);
   CameraInfo info;
   PinholeCamera& c = info.camera;
-  c.width = ReadPositiveInt(fs, path, "image_width");
-  c.height = ReadPositiveInt(fs, path, "image_height");
+  c.width = ReadImageSide(fs, path, "image_width");
+  c.height = ReadImageSide(fs, path, "image_height");
   const cv::Mat k = ReadMatrix(fs, path, "camera_matrix", 3, 3, true);
   c.fx = k.at<double>(0, 0);
   c.fy = k.at<double>(1, 1);
   c.cx = k.at<double>(0, 2);
   c.cy = k.at<double>(1, 2);
   if (c.fx <= 0 || c.fy <= 0) throw InputError(path, "camera_matrix has a non-positive focal length");
+  CheckCameraNumber(path, "camera_matrix fx", c.fx, kMinFocalPerWidth * c.width, kMaxFocalPerWidth * c.width);
+  CheckCameraNumber(path, "camera_matrix fy", c.fy, kMinFocalPerWidth * c.width, kMaxFocalPerWidth * c.width);
+  CheckCameraNumber(path, "camera_matrix cx", c.cx, 0, c.width);
+  CheckCameraNumber(path, "camera_matrix cy", c.cy, 0, c.height);
   if (k.at<double>(0, 1) != 0 || k.at<double>(1, 0) != 0 || k.at<double>(2, 0) != 0 || k.at<double>(2, 1) != 0 ||
       k.at<double>(2, 2) != 1)
     throw InputError(path, "camera_matrix must be [[fx,0,cx],[0,fy,cy],[0,0,1]]");
@@ -229,7 +282,13 @@ CameraInfo ReadCameraYaml(const std::string& path) {
   if (model.empty()) throw InputError(path, "missing key 'distortion_model'");
   if (model != "radtan") throw InputError(path, "distortion_model '" + model + "' is not supported (radtan)");
   const cv::Mat d = ReadMatrix(fs, path, "distortion_coefficients", 1, 5, true);
-  for (int i = 0; i < 5; ++i) c.dist[i] = d.at<double>(0, i);
+  static const char* kNames[] = {"k1", "k2", "p1", "p2", "k3"};
+  for (int i = 0; i < 5; ++i) {
+    c.dist[i] = d.at<double>(0, i);
+    const double bound = i == 2 || i == 3 ? kMaxTangentialCoefficient : kMaxRadialCoefficient;
+    CheckCameraNumber(path, std::string("distortion_coefficients ") + kNames[i], c.dist[i], -bound, bound);
+  }
+  CheckRadialDistortion(path, c);
   const cv::Mat r = ReadMatrix(fs, path, "R_body_from_cam", 3, 3, false);
   if (!r.empty()) {
     for (int i = 0; i < 3; ++i)

@@ -163,13 +163,20 @@ int main(int argc, char** argv) {
     // ---- source and camera ----
     std::optional<CameraInfo> camera;
     if (!camera_path.empty()) camera = ReadCameraYaml(camera_path);
+    // The buffers the maxima need for this camera, before any is allocated.
+    const auto memory_refusal = [&]() {
+      const std::string why = CheckProfileMemory(profile, camera->camera.width, camera->camera.height);
+      return why.empty() ? why : (profile_path.empty() ? std::string("the profile") : profile_path) + ": " + why;
+    };
     std::unique_ptr<FrameSource> source;
     if (!flight.empty()) {
       source = std::make_unique<FlightFolderSource>(flight);
       if (!camera && source->camera()) camera = *source->camera();
       if (!camera) return Refuse(flight + ": no camera.yaml in the flight folder; pass --camera");
+      if (const std::string why = memory_refusal(); !why.empty()) return Refuse(why);
     } else {
       if (!camera) return Refuse("--v4l2 needs --camera camera.yaml");
+      if (const std::string why = memory_refusal(); !why.empty()) return Refuse(why);
       source = std::make_unique<V4l2Source>(v4l2, camera->camera.width, camera->camera.height, max_frames);
     }
 

@@ -11,6 +11,7 @@
 #include <opencv2/core.hpp>
 
 #include "common/error.h"
+#include "common/yaml_keys.h"
 
 namespace mavloc {
 namespace {
@@ -74,10 +75,11 @@ void ReadNode(const cv::FileNode& n, const std::string& path, const char* key, u
     return;
   }
   if (n.isString()) {
+    // Digits only: no sign, no blanks (strtoull would wrap "-5" to 2^64 - 5).
     const std::string s = static_cast<std::string>(n);
-    char* end = nullptr;
-    const unsigned long long u = std::strtoull(s.c_str(), &end, 10);
-    if (!s.empty() && s[0] != '-' && end && *end == '\0') {
+    uint64_t u = 0;
+    const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), u);
+    if (!s.empty() && ec == std::errc() && ptr == s.data() + s.size()) {
       *v = u;
       return;
     }
@@ -181,6 +183,10 @@ std::string RuntimeProfile::Check() const {
   if (pnp_lo_max_points != 0 && (pnp_lo_max_points < 6 || pnp_lo_max_points > max_matches))
     return "pnp_lo_max_points must be 0 (all inliers) or in [6, max_matches]";
   if (monte_carlo_subset_size > min_inliers) return "monte_carlo_subset_size must be <= min_inliers";
+  if (verify_min_matches > max_matches) return "verify_min_matches must be <= max_matches";
+  if (monte_carlo_subsets > 0 && monte_carlo_min_valid > monte_carlo_subsets)
+    return "monte_carlo_min_valid must be <= monte_carlo_subsets (or monte_carlo_subsets 0)";
+  if (vo_min_inliers > max_keypoints) return "vo_min_inliers must be <= max_keypoints";
   if (!(max_height_above_ground_m > min_height_above_ground_m))
     return "max_height_above_ground_m must be > min_height_above_ground_m";
   return {};
@@ -191,6 +197,7 @@ RuntimeProfile RuntimeProfile::Load(const std::string& path) {
     std::ifstream probe(path);
     if (!probe) throw InputError(path, "cannot open the profile");
   }
+  RefuseDuplicateYamlKeys(path);
   cv::FileStorage fs;
   try {
     fs.open(path, cv::FileStorage::READ | cv::FileStorage::FORMAT_YAML);
@@ -253,6 +260,41 @@ std::string RuntimeProfile::Set(const std::string& key, const std::string& text)
         f.member);
   }
   return "unknown profile field '" + key + "'";
+}
+
+ProfileMemory ProfileMemoryBytes(const RuntimeProfile& p, int width, int height) {
+  // Per-unit bytes: measured (see profile.h), rounded up.
+  constexpr double kPerMatch = 240, kPerKeypoint = 350, kPerKeypointPerSlot = 90, kPerPixel = 32;
+  constexpr double kProgram = 64.0 * (1 << 20);
+  ProfileMemory m;
+  m.candidate_spans = 2.0 * sizeof(float) * p.max_candidates * static_cast<double>(p.max_db_features_per_cutout);
+  m.matches = kPerMatch * p.max_matches;
+  m.keypoints = (kPerKeypoint + kPerKeypointPerSlot * p.ring_slots) * p.max_keypoints;
+  m.images = kPerPixel * static_cast<double>(width) * height;
+  m.program = kProgram;
+  return m;
+}
+
+std::string ProfileMemory::Largest() const {
+  const std::pair<double, const char*> terms[] = {
+      {candidate_spans, "max_candidates x max_db_features_per_cutout"},
+      {matches, "max_matches"},
+      {keypoints, "max_keypoints x ring_slots"},
+      {images, "the camera's image size"}};
+  const auto* largest = &terms[0];
+  for (const auto& t : terms)
+    if (t.first > largest->first) largest = &t;
+  return largest->second;
+}
+
+std::string CheckProfileMemory(const RuntimeProfile& p, int width, int height) {
+  const ProfileMemory m = ProfileMemoryBytes(p, width, height);
+  const double mib = m.total() / (1 << 20);
+  if (mib <= p.max_memory_mb) return {};
+  char text[256];
+  std::snprintf(text, sizeof text, "the maxima need about %.0f MiB at start-up, above max_memory_mb %d (mostly %s)",
+                mib, p.max_memory_mb, m.Largest().c_str());
+  return text;
 }
 
 std::string RuntimeProfile::ToYaml() const {

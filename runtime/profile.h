@@ -59,6 +59,9 @@ struct ProfileRange {
     "frame k")                                                                                                          \
   X("time and threads", int, ring_slots, 3, ProfileRange::Closed(2, 64), "frames",                                    \
     "prepared frames queued between the two threads")                                                                  \
+  X("time and threads", int, max_memory_mb, 1024, ProfileRange::Closed(16, 1048576), "MiB",                           \
+    "the buffers sized at start-up from the maxima below and the camera (ProfileMemoryBytes) may need at most this "  \
+    "much; more: refused at start")                                                                                   \
   X("time and threads", uint64_t, seed, 1, ProfileRange::Any(), "",                                                    \
     "RANSAC and Monte Carlo seed, written as a string (FileStorage integers are 32-bit); each frame's generator is "   \
     "derived from (seed, frame_id), so the same seed gives the same poses.csv")                                        \
@@ -106,7 +109,7 @@ struct ProfileRange {
     "min_inliers")                                                                                                     \
   X("matching and verification", bool, pool_candidates, true, ProfileRange::Any(), "",                                \
     "one PnP RANSAC over the matches of all candidates; false: the candidate with most verified matches only")       \
-  X("pose", int, max_ransac_iterations, 1000, ProfileRange::AtLeast(1), "iterations", "PnP LO-RANSAC iteration cap")   \
+  X("pose", int, max_ransac_iterations, 1000, ProfileRange::Closed(1, 100000), "iterations", "PnP LO-RANSAC iteration cap")   \
   X("pose", double, reprojection_threshold_px, 2.0, ProfileRange::Above(0), "px", "PnP inlier threshold (the seed's)")   \
   X("pose", double, ransac_confidence, 0.95, ProfileRange::Open(0, 1), "", "PnP RANSAC confidence (the seed's)")       \
   X("pose", int, min_inliers, 12, ProfileRange::AtLeast(6), "matches",                                                   \
@@ -122,7 +125,7 @@ struct ProfileRange {
     "max_matches); the final refit always uses all. 0: all inliers")                                                  \
   X("uncertainty", double, pixel_sigma_px, 1.0, ProfileRange::AtLeast(0), "px",                                        \
     "image noise (1 sigma) of the analytic covariance; 0: estimated from the inlier residuals")                        \
-  X("uncertainty", int, monte_carlo_subsets, 200, ProfileRange::AtLeast(0), "subsets",                                 \
+  X("uncertainty", int, monte_carlo_subsets, 200, ProfileRange::Closed(0, 100000), "subsets",                                 \
     "EPnP subsets for the Monte Carlo covariance (the seed used 1000); 0: analytic only")                             \
   X("uncertainty", int, monte_carlo_subset_size, 8, ProfileRange::AtLeast(4), "matches",                               \
     "correspondences per subset (the seed's non-minimal 8; at most min_inliers)")                                     \
@@ -168,7 +171,7 @@ struct ProfileRange {
   X("tracking", bool, tracking, true, ProfileRange::Any(), "",                                                          \
     "visual odometry between consecutive frames fused with the global fixes and the magnetometer in a 4-DoF filter: " \
     "every frame after initialisation gets a pose (docs/tracking.md); false: global fixes only")                      \
-  X("tracking", int, vo_max_ransac_iterations, 200, ProfileRange::AtLeast(1), "iterations",                            \
+  X("tracking", int, vo_max_ransac_iterations, 200, ProfileRange::Closed(1, 100000), "iterations",                            \
     "five-point LO-RANSAC iterations between consecutive frames")                                                     \
   X("tracking", double, vo_max_error_px, 1.5, ProfileRange::Above(0), "px",                                             \
     "Sampson-error inlier threshold of the visual odometry (taken as 3 sigma of its residual)")                       \
@@ -239,6 +242,26 @@ struct RuntimeProfile {
     return tracking && (tracker_vertical || vo_vertical || fix_tilt_sigma_deg > 0);
   }
 };
+
+// The memory the profile's maxima and a camera of width x height pixels
+// need at start-up, in bytes: the buffers sized from them (the candidates'
+// keypoint spans, the match, keypoint and ring buffers, the frame images and
+// undistortion maps) plus the program itself. Per-unit costs measured with
+// /usr/bin/time on mavloc-localize, each maximum raised alone; an upper
+// estimate (the mapped tile is not counted: its pages are the file's).
+struct ProfileMemory {
+  double candidate_spans = 0;  // 8 bytes per (max_candidates x max_db_features_per_cutout)
+  double matches = 0;          // per max_matches
+  double keypoints = 0;        // per max_keypoints, per ring slot and for the solver
+  double images = 0;           // per pixel of the camera
+  double program = 0;          // code, libraries, the tile's index
+  double total() const { return candidate_spans + matches + keypoints + images + program; }
+  // The largest term and what it is ("max_candidates x max_db_features_per_cutout").
+  std::string Largest() const;
+};
+ProfileMemory ProfileMemoryBytes(const RuntimeProfile& profile, int width, int height);
+// Empty if ProfileMemoryBytes is within max_memory_mb, else the reason.
+std::string CheckProfileMemory(const RuntimeProfile& profile, int width, int height);
 
 // One row of the descriptor table.
 struct ProfileField {

@@ -27,7 +27,9 @@
 #include "common/dataset_io.h"
 #include "common/random.h"
 #include "runtime/output_file.h"
+#include "common/yaml_keys.h"
 #include "runtime/poses_sink.h"
+#include "runtime/profile.h"
 #include "tests/test_util.h"
 
 extern char** environ;
@@ -462,6 +464,138 @@ TEST(FaultsArguments, OutOfRangeAndIllFormedNumbersAreRefused) {
   EXPECT_EQ(o.exit_code, 0) << o.log;
   EXPECT_NE(o.log.find("seed 18446744073709551615"), std::string::npos) << o.log;
   EXPECT_NE(o.log.find("2 threads"), std::string::npos) << o.log;
+}
+
+// ---- camera.yaml and the profile ---------------------------------------------------------
+
+// The AR.Drone camera of firmware_cfg/, with one line replaced.
+std::string CameraText(const std::string& from = "", const std::string& to = "") {
+  std::string text = ReadText(std::string(MAVLOC_SOURCE_DIR) + "/firmware_cfg/cameras/ardrone2_front.yaml");
+  if (from.empty()) return text;
+  const size_t at = text.find(from);
+  EXPECT_NE(at, std::string::npos) << from;
+  return at == std::string::npos ? text : text.replace(at, from.size(), to);
+}
+
+// Every number of camera.yaml is range-checked with the file and the key
+// named; a key given twice is refused (FileStorage would keep one silently).
+TEST(FaultsFiles, CameraNumbersOutOfRangeAndDuplicatedKeysAreRefused) {
+  ScratchDir dir("camera");
+  const std::string path = dir.File("camera.yaml");
+  WriteText(path, CameraText());
+  EXPECT_NO_THROW(ReadCameraYaml(path)) << "the AR.Drone camera is valid";
+  const std::string k = "data: [ 558.27, 0., 329.00, 0., 558.61, 178.92, 0., 0., 1. ]";
+  const std::string d = "data: [ -0.514, 0.277, 0.0004, -0.0001, 0. ]";
+  const std::vector<std::pair<std::pair<std::string, std::string>, std::string>> cases = {
+      {{"image_width: 640", "image_width: 60000"}, "image_width = 60000 is outside [16, 8192]"},
+      {{"image_width: 640", "image_width: 2000000000"}, "image_width"},
+      {{"image_height: 360", "image_height: 8"}, "image_height = 8 is outside"},
+      {{"image_height: 360", "image_height: -360"}, "image_height"},
+      {{k, "data: [ 1e-300, 0., 329.00, 0., 558.61, 178.92, 0., 0., 1. ]"}, "fx"},
+      {{k, "data: [ 1e300, 0., 329.00, 0., 558.61, 178.92, 0., 0., 1. ]"}, "fx"},
+      {{k, "data: [ 558.27, 0., 329.00, 0., 1e9, 178.92, 0., 0., 1. ]"}, "fy"},
+      {{k, "data: [ 558.27, 0., 1e12, 0., 558.61, 178.92, 0., 0., 1. ]"}, "cx = 1e+12 is outside [0, 640]"},
+      {{k, "data: [ 558.27, 0., 329.00, 0., 558.61, -5, 0., 0., 1. ]"}, "cy"},
+      {{k, "data: [ 558.27, 0., 329.00, 0., 558.61, .nan, 0., 0., 1. ]"}, "camera_matrix"},
+      {{d, "data: [ 1e6, 0.277, 0.0004, -0.0001, 0. ]"}, "k1 = 1e+06 is outside [-50, 50]"},
+      {{d, "data: [ -0.514, 0.277, 0.9, -0.0001, 0. ]"}, "p1"},
+      {{d, "data: [ -0.514, 0.277, 0.0004, -0.0001, -60 ]"}, "k3"},
+      {{d, "data: [ -2.0, 0.0, 0.0, 0.0, 0.0 ]"}, "fold the image"},
+      {{"image_height: 360", "image_height: 360\nimage_width: 320"}, "duplicated key 'image_width'"},
+      {{"   cols: 3", "   cols: 3\n   rows: 3"}, "duplicated key 'rows'"},
+  };
+  for (const auto& [edit, needle] : cases) {
+    WriteText(path, CameraText(edit.first, edit.second));
+    try {
+      ReadCameraYaml(path);
+      ADD_FAILURE() << "accepted: " << edit.second;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << needle << " in " << e.what();
+    }
+  }
+  // The same nested key under two parents is not a duplicate (the file above has rows in three matrices).
+  WriteText(path, CameraText());
+  EXPECT_NO_THROW(RefuseDuplicateYamlKeys(path));
+}
+
+// The program refuses such a camera at start, naming it, before it
+// allocates anything for that size.
+TEST(FaultsFiles, TheProgramRefusesAHugeCameraAtStart) {
+  SKIP_WITHOUT(kLocalize);
+  ScratchDir dir("camera_run");
+  const RunFiles run = MakeRun(dir, 2);
+  WriteText(dir.File("camera.yaml"), CameraText("image_width: 640", "image_width: 60000"));
+  const Outcome o = Shell(dir, LocalizeCommand(run, dir.File("poses.csv"), "--camera " + dir.File("camera.yaml")));
+  EXPECT_EQ(o.exit_code, 2) << o.log;
+  EXPECT_NE(o.log.find(dir.File("camera.yaml") + ": image_width = 60000 is outside [16, 8192]"), std::string::npos)
+      << o.log;
+}
+
+RuntimeProfile LoadProfileText(const ScratchDir& dir, const std::string& body) {
+  const std::string path = dir.File("profile.yaml");
+  WriteText(path, "%YAML:1.0\n---\n" + body);
+  return RuntimeProfile::Load(path);
+}
+
+// Profile numbers: the seed is digits only, counts have upper bounds (their
+// capacity or a stated cap), a key given twice is refused; each message
+// names the file and the key.
+TEST(FaultsFiles, ProfileNumbersOutOfRangeAndDuplicatedKeysAreRefused) {
+  ScratchDir dir("profile");
+  EXPECT_EQ(LoadProfileText(dir, "seed: \"18446744073709551615\"\n").seed, 18446744073709551615ull);
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"seed: \"-5\"\n", "seed"},
+      {"seed: \" 5\"\n", "seed"},
+      {"seed: -5\n", "seed"},
+      {"verify_min_matches: 2000000000\n", "verify_min_matches must be <= max_matches"},
+      {"max_ransac_iterations: 2000000000\n", "max_ransac_iterations must be in [1, 100000]"},
+      {"monte_carlo_subsets: 2000000000\n", "monte_carlo_subsets"},
+      {"monte_carlo_min_valid: 500\n", "monte_carlo_min_valid must be <= monte_carlo_subsets"},
+      {"vo_max_ransac_iterations: 0\n", "vo_max_ransac_iterations"},
+      {"budget_ms: .nan\n", "budget_ms"},
+      {"threads: 1\nmax_keypoints: 500\nthreads: 2\n", "duplicated key 'threads' (first on line 3)"},
+  };
+  for (const auto& [body, needle] : cases) {
+    try {
+      LoadProfileText(dir, body);
+      ADD_FAILURE() << "accepted: " << body;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(dir.File("profile.yaml")), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << needle << " in " << e.what();
+    }
+  }
+}
+
+// The memory the maxima need is computed before anything is allocated and
+// refused above max_memory_mb, naming the profile and the largest term; the
+// defaults with the AR.Drone camera need far less than the limit.
+TEST(FaultsFiles, TheMemoryTheMaximaNeedIsRefusedAboveTheLimit) {
+  const RuntimeProfile defaults;
+  const double default_mib = ProfileMemoryBytes(defaults, 640, 360).total() / (1 << 20);
+  EXPECT_LT(default_mib, 100);
+  EXPECT_TRUE(CheckProfileMemory(defaults, 640, 360).empty());
+  RuntimeProfile big;
+  big.max_candidates = 256;
+  big.max_db_features_per_cutout = 4194304;
+  EXPECT_TRUE(big.Check().empty()) << "each maximum is in its range";
+  EXPECT_GT(ProfileMemoryBytes(big, 640, 360).total(), 8e9) << "256 x 4194304 spans of 2 floats";
+  const std::string why = CheckProfileMemory(big, 640, 360);
+  EXPECT_NE(why.find("above max_memory_mb 1024"), std::string::npos) << why;
+  EXPECT_NE(why.find("max_candidates x max_db_features_per_cutout"), std::string::npos) << why;
+  big.max_memory_mb = 16384;
+  EXPECT_TRUE(CheckProfileMemory(big, 640, 360).empty()) << "a stated larger limit takes it";
+  EXPECT_FALSE(CheckProfileMemory(defaults, 8192, 8192).empty()) << "an 8192 x 8192 camera needs 2 GiB of images";
+
+  SKIP_WITHOUT(kLocalize);
+  ScratchDir dir("memory_run");
+  const RunFiles run = MakeRun(dir, 2);
+  WriteText(dir.File("profile.yaml"),
+            "%YAML:1.0\n---\nmax_candidates: 256\nglobal_candidates: 8\nmax_db_features_per_cutout: 4194304\n");
+  const Outcome o = Shell(dir, LocalizeCommand(run, dir.File("poses.csv"), "--profile " + dir.File("profile.yaml")));
+  EXPECT_EQ(o.exit_code, 2) << o.log;
+  EXPECT_NE(o.log.find(dir.File("profile.yaml") + ": the maxima need about"), std::string::npos) << o.log;
+  EXPECT_FALSE(fs::exists(dir.File("poses.csv")));
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 budget_ms: 200.0                            # >= 0 ms
 threads: 2                                  # [1, 2]
 ring_slots: 3                               # [2, 64] frames
+max_memory_mb: 1024                         # [16, 1048576] MiB
 seed: "1"                                   # any
 
 # ---- features ----
@@ -37,7 +38,7 @@ verify_min_matches: 6                       # >= 4 matches
 pool_candidates: true
 
 # ---- pose ----
-max_ransac_iterations: 1000                 # >= 1 iterations
+max_ransac_iterations: 1000                 # [1, 100000] iterations
 reprojection_threshold_px: 2.0              # > 0 px
 ransac_confidence: 0.95                     # (0, 1)
 min_inliers: 12                             # >= 6 matches
@@ -48,7 +49,7 @@ pnp_lo_max_points: 256                      # >= 0 matches
 
 # ---- uncertainty ----
 pixel_sigma_px: 1.0                         # >= 0 px
-monte_carlo_subsets: 200                    # >= 0 subsets
+monte_carlo_subsets: 200                    # [0, 100000] subsets
 monte_carlo_subset_size: 8                  # >= 4 matches
 monte_carlo_min_valid: 20                   # >= 2 subsets
 max_position_sigma_m: 10.0                  # > 0 m
@@ -71,7 +72,7 @@ ambiguity_min_separation_m: 1.0             # >= 0 m
 
 # ---- tracking ----
 tracking: true
-vo_max_ransac_iterations: 200               # >= 1 iterations
+vo_max_ransac_iterations: 200               # [1, 100000] iterations
 vo_max_error_px: 1.5                        # > 0 px
 vo_min_inliers: 15                          # >= 8 matches
 tracker_gate_chi2: 16.25                    # > 0

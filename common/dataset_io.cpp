@@ -512,6 +512,8 @@ std::vector<PoseRecord> ReadPoses(const std::string& path) {
       p.yaw_deg = t.Double(r, col[13]);
       for (int k = 0; k < 10; ++k) {
         const double v = t.Double(r, col[14 + k]);
+        if (kCovIndex[k][0] == kCovIndex[k][1] && v < 0)
+          t.Fail(r, col[14 + k], std::string(kPoseColumns[14 + k]) + " " + FormatDouble(v) + " is negative: a variance is >= 0");
         p.covariance(kCovIndex[k][0], kCovIndex[k][1]) = v;
         p.covariance(kCovIndex[k][1], kCovIndex[k][0]) = v;
       }

@@ -61,7 +61,7 @@ mavloc_test(tracking_test LIBS mavloc_runtime mavloc_geodesy)
 mavloc_test(vertical_test LIBS mavloc_runtime)
 mavloc_test(mavlink_test LIBS mavloc_runtime mavloc_geodesy)
 # hostile input and faults against the built programs
-mavloc_test(faults_test LIBS mavloc_builder mavloc_runtime PROGRAMS mavloc-localize)
+mavloc_test(faults_test LIBS mavloc_builder mavloc_runtime PROGRAMS mavloc-localize mavloc-eval mavloc-match mavloc-geo)
 # tools/
 mavloc_test(synth_test LIBS mavloc_synth PROGRAMS mavloc-synth
             SLOW "^(TinyDataset\\.|SynthGenerator\\.SameSeedSameBytesOtherSeedOtherWorld$)")

@@ -48,8 +48,10 @@ TEST(Evaluation, RecallGrossAndMissingRows) {
   failed.frame_id = 5;
   failed.status = PoseStatus::kNoMatch;
   poses.push_back(failed);
-  // Frames 6..9 have no row at all.
-  const FlightMetrics m = EvaluateFlight(truth, poses);
+  // Frames 6..9 have no row at all: a run that ended early, scored as partial.
+  EvaluationOptions partial;
+  partial.partial = true;
+  const FlightMetrics m = EvaluateFlight(truth, poses, "poses.csv", partial);
   EXPECT_EQ(m.frames, 10);
   EXPECT_EQ(m.rows, 6);
   EXPECT_EQ(m.missing_rows, 4);
@@ -76,7 +78,7 @@ TEST(Evaluation, RefusesUnknownAndRepeatedFrames) {
     EvaluateFlight(truth, poses, "p.csv");
     FAIL();
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("frame_id 99 is not in the ground truth"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("(frame_id 99): the frame is not in the ground truth"), std::string::npos);
   }
 }
 
@@ -123,7 +125,7 @@ TEST(Evaluation, CommandLineToolPrintsTheTable) {
   WriteFrameTruth(dir.File("groundtruth/flights/f1.csv"), truth);
   WritePoses(dir.File("poses.csv"), {OkRow(truth[0], Vec3(0.1, 0, 0), 1)});
   const std::string cmd = std::string(MAVLOC_BIN_DIR) + "/mavloc-eval --dataset " + dir.path().string() +
-                          " --flight f1 --poses " + dir.File("poses.csv") + " --json " + dir.File("m.json") +
+                          " --flight f1 --poses " + dir.File("poses.csv") + " --partial --json " + dir.File("m.json") +
                           " > " + dir.File("out.txt") + " 2>&1";
   ASSERT_EQ(std::system(cmd.c_str()), 0);
   const std::string out = testing::ReadText(dir.File("out.txt"));

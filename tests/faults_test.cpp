@@ -598,5 +598,132 @@ TEST(FaultsFiles, TheMemoryTheMaximaNeedIsRefusedAboveTheLimit) {
   EXPECT_FALSE(fs::exists(dir.File("poses.csv")));
 }
 
+// ---- the tools ---------------------------------------------------------------------------
+
+const std::string kBin = std::string(MAVLOC_BIN_DIR) + "/";
+
+// A dataset folder with the ground truth of flight f1 (`frames` frames) and
+// the poses.csv of a run that got them all.
+struct EvalFiles {
+  std::string dataset;
+  std::vector<FrameTruth> truth;
+  std::vector<PoseRecord> poses;
+};
+
+EvalFiles MakeEval(const ScratchDir& dir, int frames) {
+  EvalFiles e;
+  e.dataset = dir.File("dataset");
+  fs::create_directories(fs::path(e.dataset) / "groundtruth" / "flights");
+  for (int i = 0; i < frames; ++i) {
+    FrameTruth t;
+    t.frame_id = 10 + i;
+    t.t_s = 0.5 * i;
+    t.world_from_cam.position = Vec3(683800 + i, 247900, 470);
+    e.truth.push_back(t);
+    PoseRecord p;
+    p.frame_id = t.frame_id;
+    p.t_s = t.t_s;
+    p.status = PoseStatus::kOk;
+    p.source = PoseSource::kGlobal;
+    p.has_pose = true;
+    p.world_from_cam = t.world_from_cam;
+    p.covariance.setIdentity();
+    e.poses.push_back(p);
+  }
+  WriteFrameTruth(e.dataset + "/groundtruth/flights/f1.csv", e.truth);
+  return e;
+}
+
+Outcome Eval(const ScratchDir& dir, const EvalFiles& e, const std::vector<PoseRecord>& poses,
+             const std::string& extra = "") {
+  WritePoses(dir.File("poses.csv"), poses);
+  return Shell(dir, kBin + "mavloc-eval --dataset " + e.dataset + " --flight f1 --poses " + dir.File("poses.csv") +
+                        " " + extra);
+}
+
+// mavloc-eval scores only a poses.csv of one row per frame in the flight's
+// order: rows missing, reversed, repeated or with a negative variance are
+// refused (exit 1) with the file and the row named; --partial scores a run
+// that ended early.
+TEST(FaultsTools, EvalRefusesMissingReversedRowsAndNegativeVariances) {
+  SKIP_WITHOUT(kBin + "mavloc-eval");
+  ScratchDir dir("eval");
+  const EvalFiles e = MakeEval(dir, 10);
+  const Outcome good = Eval(dir, e, e.poses);
+  ASSERT_EQ(good.exit_code, 0) << good.log;
+  EXPECT_NE(good.out.find("100.0%"), std::string::npos) << good.out;
+
+  std::vector<PoseRecord> half;
+  for (size_t i = 0; i < e.poses.size(); i += 2) half.push_back(e.poses[i]);
+  std::vector<PoseRecord> reversed(e.poses.rbegin(), e.poses.rend());
+  std::vector<PoseRecord> head(e.poses.begin(), e.poses.begin() + 5);
+  std::vector<PoseRecord> negative = e.poses;
+  negative[3].covariance(1, 1) = -0.5;
+  const std::string poses = dir.File("poses.csv");
+  const std::vector<std::pair<const std::vector<PoseRecord>*, std::string>> cases = {
+      {&half, poses + ": row 2 (frame_id 12): 1 frame(s) before it have no row (from frame_id 11)"},
+      {&reversed, poses + ": row 2 (frame_id 18): out of the flight's order (after frame_id 19)"},
+      {&head, poses + ": 5 frame(s) after the last row (frame_id 14) have no row"},
+      {&negative, poses + ":5:"},
+  };
+  for (const auto& [rows, needle] : cases) {
+    const Outcome o = Eval(dir, e, *rows);
+    EXPECT_EQ(o.exit_code, 1) << needle << "\n" << o.log << o.out;
+    EXPECT_NE(o.log.find(needle), std::string::npos) << needle << " in\n" << o.log;
+    EXPECT_EQ(o.out.find("recall"), std::string::npos) << "no table for a refused file";
+  }
+  EXPECT_NE(Eval(dir, e, negative).log.find("cov_NN -0.5 is negative"), std::string::npos);
+  // --partial: the frames after the last row count as failures.
+  const Outcome partial = Eval(dir, e, head, "--partial");
+  EXPECT_EQ(partial.exit_code, 0) << partial.log;
+  EXPECT_NE(partial.out.find("50.0%"), std::string::npos) << partial.out;
+  EXPECT_EQ(Eval(dir, e, half, "--partial").exit_code, 1) << "a gap is not a run that ended early";
+}
+
+// mavloc-match on an image too small to match: one message naming the
+// file, exit 1, no OpenCV assertion.
+TEST(FaultsTools, MatchRefusesATinyImageByName) {
+  SKIP_WITHOUT(kBin + "mavloc-match");
+  ScratchDir dir("match");
+  cv::Mat big(240, 320, CV_8UC1);
+  cv::randu(big, 0, 255);
+  cv::imwrite(dir.File("big.png"), big);
+  for (const int side : {1, 20}) {
+    cv::imwrite(dir.File("tiny.png"), cv::Mat(side, side, CV_8UC1, cv::Scalar(128)));
+    const Outcome o = Shell(dir, kBin + "mavloc-match " + dir.File("tiny.png") + " " + dir.File("big.png") +
+                                     " --out " + dir.File("m.csv"));
+    EXPECT_EQ(o.exit_code, 1) << o.log;
+    EXPECT_NE(o.log.find(dir.File("tiny.png") + ": the image is " + std::to_string(side) + " x " +
+                         std::to_string(side) + " pixels"),
+              std::string::npos)
+        << o.log;
+    EXPECT_EQ(o.log.find("OpenCV"), std::string::npos) << o.log;
+    EXPECT_EQ(Lines(o.log).size(), 1u) << o.log;
+  }
+}
+
+// mavloc-geo refuses points outside the area where LV03/LV95 mean anything,
+// from WGS84 and from the grids, on the command line and in CSV (naming the
+// row).
+TEST(FaultsTools, GeoRefusesPointsOutsideTheSwissGrids) {
+  SKIP_WITHOUT(kBin + "mavloc-geo");
+  ScratchDir dir("geo");
+  const std::string geo = kBin + "mavloc-geo ";
+  const Outcome inside = Shell(dir, geo + "--from wgs84 --to lv03 47.376645 8.548712 0");
+  EXPECT_EQ(inside.exit_code, 0) << inside.log;
+  for (const std::string& args : {std::string("--from wgs84 --to lv03 -45 170"), std::string("--from wgs84 --to lv95 10 8.5"),
+                                  std::string("--from lv03 --to wgs84 100 100"),
+                                  std::string("--from lv95 --to lv03 2683000 2248000")}) {
+    const Outcome o = Shell(dir, geo + args);
+    EXPECT_EQ(o.exit_code, 1) << args << "\n" << o.out;
+    EXPECT_NE(o.log.find("outside the LV03/LV95 area"), std::string::npos) << args << ": " << o.log;
+    EXPECT_TRUE(o.out.empty()) << args << ": " << o.out;
+  }
+  WriteText(dir.File("in.csv"), "lat,lon\n47.3,8.5\n-45,170\n");
+  const Outcome csv = Shell(dir, geo + "--from wgs84 --to lv95 < " + dir.File("in.csv"));
+  EXPECT_EQ(csv.exit_code, 1);
+  EXPECT_NE(csv.log.find("stdin:3:1"), std::string::npos) << csv.log;
+}
+
 }  // namespace
 }  // namespace mavloc

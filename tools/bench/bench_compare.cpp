@@ -79,7 +79,9 @@ int RunCompare(const Args& args) {
               p.end());
   }
   for (size_t i = 0; i < rows.size(); ++i) {
-    rows[i].m = EvaluateFlight(scored_truth, poses[i], rows[i].path);
+    EvaluationOptions any_rows;  // a peer's table may hold any subset of the frames
+    any_rows.rows_in_flight_order = false;
+    rows[i].m = EvaluateFlight(scored_truth, poses[i], rows[i].path, any_rows);
     if (!rows[i].ms_given) rows[i].ms_per_frame = rows[i].m.median_ms;
   }
   for (const std::string& spec : args.All("note")) {

@@ -34,6 +34,8 @@ constexpr const char* kUsage =
     "  Heights pass through unchanged (no geoid model). WGS84 <-> LV03/LV95 use\n"
     "  PROJ's datum shift (stated accuracy 1-1.5 m); LV03 <-> LV95 uses the\n"
     "  CHENyx06 grid. Output: degrees with 10 decimals, metres with 4.\n"
+    "  Points outside the LV03/LV95 area (WGS84 lat 45.82..47.81, lon 5.96..10.49)\n"
+    "  are refused (exit 1), naming the argument or the CSV row.\n"
     "  examples:\n"
     "    mavloc-geo --from wgs84 --to lv03 47.376645 8.548712 0\n"
     "    printf 'lat,lon,h\\n47.376645,8.548712,0\\n' | mavloc-geo --from wgs84 --to lv95\n";
@@ -78,9 +80,20 @@ std::optional<double> ParseNumber(const std::string& s) {
   return v;
 }
 
-// Checks that a source point is in range; returns the problem or "".
-std::string RangeProblem(Crs from, const Vec3& p, int* bad_component) {
-  if (from != Crs::kWgs84) return "";
+// The area where LV03 and LV95 are defined (EPSG's area of use of both:
+// Switzerland and Liechtenstein), in WGS84 degrees. Outside it the Swiss
+// projection still gives numbers, but they mean nothing.
+constexpr double kSwissMinLat = 45.82, kSwissMaxLat = 47.81, kSwissMinLon = 5.96, kSwissMaxLon = 10.49;
+
+std::string SwissAreaText() {
+  char text[128];
+  std::snprintf(text, sizeof text, "outside the LV03/LV95 area (lat %.2f..%.2f, lon %.2f..%.2f degrees)",
+                kSwissMinLat, kSwissMaxLat, kSwissMinLon, kSwissMaxLon);
+  return text;
+}
+
+// Checks that a WGS84 point is in range and in the Swiss area; the problem or "".
+std::string Wgs84Problem(const Vec3& p, int* bad_component) {
   if (std::abs(p[0]) > 90.0) {
     *bad_component = 0;
     return "latitude must be within [-90, 90] degrees";
@@ -89,6 +102,14 @@ std::string RangeProblem(Crs from, const Vec3& p, int* bad_component) {
     *bad_component = 1;
     return "longitude must be within [-180, 180] degrees";
   }
+  if (p[0] < kSwissMinLat || p[0] > kSwissMaxLat) {
+    *bad_component = 0;
+    return "latitude " + mavloc::FormatDouble(p[0]) + " is " + SwissAreaText();
+  }
+  if (p[1] < kSwissMinLon || p[1] > kSwissMaxLon) {
+    *bad_component = 1;
+    return "longitude " + mavloc::FormatDouble(p[1]) + " is " + SwissAreaText();
+  }
   return "";
 }
 
@@ -96,6 +117,8 @@ std::string RangeProblem(Crs from, const Vec3& p, int* bad_component) {
 class Converter {
  public:
   Converter(Crs from, Crs to) : from_(from), to_(to) {
+    // A grid point is checked through its WGS84 position.
+    if (from != Crs::kWgs84) area_ = std::make_unique<mavloc::Geodesy>(EpsgOf(from));
     if (from == to) return;
     if (from == Crs::kWgs84) {
       geodesy_ = std::make_unique<mavloc::Geodesy>(EpsgOf(to));
@@ -104,6 +127,19 @@ class Converter {
     } else {
       swiss_ = std::make_unique<mavloc::SwissGridConverter>();
     }
+  }
+
+  // The problem of a source point ("" if none); *bad_component: 0 or 1.
+  std::string RangeProblem(const Vec3& p, int* bad_component) const {
+    if (!area_) return Wgs84Problem(p, bad_component);
+    const Vec3 llh = area_->Wgs84FromWorld(p);
+    int unused = 0;
+    if (!llh.allFinite() || !Wgs84Problem(llh, &unused).empty()) {
+      *bad_component = llh.allFinite() && (llh[0] >= kSwissMinLat && llh[0] <= kSwissMaxLat) ? 0 : 1;
+      return "the point (WGS84 " + mavloc::FormatFixed(llh[0], 4) + ", " + mavloc::FormatFixed(llh[1], 4) + ") is " +
+             SwissAreaText();
+    }
+    return "";
   }
 
   Vec3 Convert(const Vec3& p) const {
@@ -117,11 +153,12 @@ class Converter {
   Crs from_, to_;
   std::unique_ptr<mavloc::Geodesy> geodesy_;
   std::unique_ptr<mavloc::SwissGridConverter> swiss_;
+  std::unique_ptr<mavloc::Geodesy> area_;
 };
 
 std::string FormatA(Crs c, double v) { return mavloc::FormatFixed(v, c == Crs::kWgs84 ? 10 : 4); }
 
-int ConvertArgs(const Converter& conv, Crs from, Crs to, const std::vector<std::string>& values) {
+int ConvertArgs(const Converter& conv, Crs to, const std::vector<std::string>& values) {
   Vec3 p(0, 0, 0);
   for (size_t i = 0; i < values.size(); ++i) {
     const std::optional<double> v = ParseNumber(values[i]);
@@ -132,7 +169,7 @@ int ConvertArgs(const Converter& conv, Crs from, Crs to, const std::vector<std::
     p[static_cast<int>(i)] = *v;
   }
   int bad = 0;
-  const std::string problem = RangeProblem(from, p, &bad);
+  const std::string problem = conv.RangeProblem(p, &bad);
   if (!problem.empty()) {
     std::cerr << "mavloc-geo: argument " << bad + 1 << " '" << values[bad] << "': " << problem << "\n";
     return 1;
@@ -173,7 +210,7 @@ int ConvertCsv(const Converter& conv, Crs from, Crs to) {
     const std::optional<double> h = col_h >= 0 ? table.OptionalDouble(r, col_h) : std::nullopt;
     const Vec3 p(table.Double(r, col_a), table.Double(r, col_b), h.value_or(0.0));
     int bad = 0;
-    const std::string problem = RangeProblem(from, p, &bad);
+    const std::string problem = conv.RangeProblem(p, &bad);
     if (!problem.empty()) table.Fail(r, bad == 0 ? col_a : col_b, problem);
     const Vec3 q = conv.Convert(p);
     if (!q.allFinite()) throw mavloc::InputError("stdin", table.LineOf(r), 0, "PROJ cannot transform this point");
@@ -231,7 +268,7 @@ int main(int argc, char** argv) {
 
   try {
     const Converter conv(*from, *to);
-    if (!values.empty()) return ConvertArgs(conv, *from, *to, values);
+    if (!values.empty()) return ConvertArgs(conv, *to, values);
     return ConvertCsv(conv, *from, *to);
   } catch (const std::exception& e) {
     std::cerr << "mavloc-geo: " << e.what() << "\n";

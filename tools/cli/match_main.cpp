@@ -70,9 +70,17 @@ double ParseNumber(const std::string& flag, const std::string& s) {
   return v;
 }
 
+// The smallest image the detectors work on: ORB's 31-pixel patch plus its
+// border fits in neither side of a smaller one.
+constexpr int kMinImageSide = 64;
+
 cv::Mat ReadImage(const std::string& path) {
   cv::Mat image = cv::imread(path, cv::IMREAD_GRAYSCALE);
   if (image.empty()) throw mavloc::InputError(path, "cannot read the image (missing, unreadable or not an image)");
+  if (image.cols < kMinImageSide || image.rows < kMinImageSide)
+    throw mavloc::InputError(path, "the image is " + std::to_string(image.cols) + " x " + std::to_string(image.rows) +
+                                       " pixels; matching needs at least " + std::to_string(kMinImageSide) + " x " +
+                                       std::to_string(kMinImageSide));
   return image;
 }
 

@@ -20,10 +20,13 @@
 namespace {
 void Usage() {
   std::fprintf(stderr,
-               "usage: mavloc-eval --dataset DIR --flight ID --poses poses.csv [--json FILE]\n"
+               "usage: mavloc-eval --dataset DIR --flight ID --poses poses.csv [--json FILE] [--partial]\n"
                "                   [--plots OUTDIR [--extra-path NAME=FILE.csv ...]]\n"
                "  prints recall@(0.25 m, 2 deg), (0.5 m, 5 deg), (1 m, 5 deg), (5 m, 10 deg), gross error rate,\n"
                "  median/p95 errors, covariance consistency and time per frame (docs/dataset.md#metrics).\n"
+               "  poses.csv must have one row per frame in the flight's order; --partial scores a run that ended\n"
+               "  early (the frames after its last row count as failures). Refused (exit 1): rows out of order,\n"
+               "  skipped or repeated frames, negative variances.\n"
                "  --plots OUTDIR: OUTDIR/<flight>_topview.png, _enu.png, _ellipses.png, _paths.geojson\n"
                "  --extra-path NAME=FILE.csv: one more path (columns frame_id,E,N[,U]) in the plots, repeatable\n");
 }
@@ -31,6 +34,7 @@ void Usage() {
 
 int main(int argc, char** argv) {
   std::string dataset, flight, poses_path, json_path, plots_dir;
+  mavloc::EvaluationOptions options;
   std::vector<std::pair<std::string, std::string>> extra_paths;
   for (int i = 1; i < argc; ++i) {
     auto next = [&](std::string* out) {
@@ -44,6 +48,7 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--poses")) ok = next(&poses_path);
     else if (!std::strcmp(argv[i], "--json")) ok = next(&json_path);
     else if (!std::strcmp(argv[i], "--plots")) ok = next(&plots_dir);
+    else if (!std::strcmp(argv[i], "--partial")) options.partial = true;
     else if (!std::strcmp(argv[i], "--extra-path")) {
       std::string spec;
       ok = next(&spec);
@@ -92,7 +97,7 @@ int main(int argc, char** argv) {
       throw mavloc::InputError(truth_path, "no ground truth for flight '" + flight + "' (optional in docs/dataset.md, needed to score)");
     const auto truth = mavloc::ReadFrameTruth(truth_path);
     const auto poses = mavloc::ReadPoses(poses_path);
-    const mavloc::FlightMetrics m = mavloc::EvaluateFlight(truth, poses, poses_path);
+    const mavloc::FlightMetrics m = mavloc::EvaluateFlight(truth, poses, poses_path, options);
     std::fputs(mavloc::FormatMetricsTable(m, "flight " + flight).c_str(), stdout);
     if (!json_path.empty()) mavloc::WriteFileAtomic(json_path, mavloc::FormatMetricsJson(m, flight));
   } catch (const mavloc::InputError& e) {

@@ -19,7 +19,7 @@ double Quantile(std::vector<double> v, double q) {
 }
 
 FlightMetrics EvaluateFlight(const std::vector<FrameTruth>& truth, const std::vector<PoseRecord>& poses,
-                             const std::string& poses_path) {
+                             const std::string& poses_path, const EvaluationOptions& options) {
   FlightMetrics m;
   m.frames = static_cast<int>(truth.size());
   std::unordered_map<long long, size_t> truth_index;
@@ -28,12 +28,33 @@ FlightMetrics EvaluateFlight(const std::vector<FrameTruth>& truth, const std::ve
   std::vector<double> ms;
   std::array<int, 4> hits{};
   int gross = 0, consistent = 0;
-  for (const PoseRecord& p : poses) {
-    auto it = truth_index.find(p.frame_id);
-    if (it == truth_index.end())
-      throw InputError(poses_path, "frame_id " + std::to_string(p.frame_id) + " is not in the ground truth");
-    if (seen[it->second]) throw InputError(poses_path, "frame_id " + std::to_string(p.frame_id) + " appears twice");
+  // Each row's frame in the truth; unknown, repeated and (in flight order)
+  // reversed rows are refused before gaps, so that a reversed table is
+  // called reversed.
+  std::vector<size_t> index(poses.size());
+  const auto where = [&](size_t row) {
+    return "row " + std::to_string(row + 1) + " (frame_id " + std::to_string(poses[row].frame_id) + "): ";
+  };
+  for (size_t row = 0; row < poses.size(); ++row) {
+    auto it = truth_index.find(poses[row].frame_id);
+    if (it == truth_index.end()) throw InputError(poses_path, where(row) + "the frame is not in the ground truth");
+    if (seen[it->second]) throw InputError(poses_path, where(row) + "the frame appears twice");
     seen[it->second] = 1;
+    index[row] = it->second;
+    if (options.rows_in_flight_order && row > 0 && index[row] < index[row - 1])
+      throw InputError(poses_path, where(row) + "out of the flight's order (after frame_id " +
+                                       std::to_string(poses[row - 1].frame_id) + ")");
+  }
+  for (size_t row = 0; options.rows_in_flight_order && row < poses.size(); ++row) {
+    const size_t expected = row == 0 ? 0 : index[row - 1] + 1;
+    if (index[row] != expected)
+      throw InputError(poses_path, where(row) + std::to_string(index[row] - expected) +
+                                       " frame(s) before it have no row (from frame_id " +
+                                       std::to_string(truth[expected].frame_id) + ")");
+  }
+  for (size_t row = 0; row < poses.size(); ++row) {
+    const PoseRecord& p = poses[row];
+    const auto it = truth_index.find(p.frame_id);
     ++m.rows;
     ++m.status_counts[static_cast<int>(p.status)];
     ms.push_back(p.ms);
@@ -62,6 +83,10 @@ FlightMetrics EvaluateFlight(const std::vector<FrameTruth>& truth, const std::ve
     m.mahalanobis_sq.push_back(d2);
   }
   for (char s : seen) m.missing_rows += s ? 0 : 1;
+  if (options.rows_in_flight_order && !options.partial && m.missing_rows > 0)
+    throw InputError(poses_path, std::to_string(m.missing_rows) + " frame(s) after the last row (frame_id " +
+                                     (poses.empty() ? std::string("none") : std::to_string(poses.back().frame_id)) +
+                                     ") have no row: a run that ended early (score it with --partial)");
   for (size_t k = 0; k < hits.size(); ++k) m.recall[k] = m.frames ? double(hits[k]) / m.frames : 0;
   m.gross_error_rate = m.ok ? double(gross) / m.ok : 0;
   m.covariance_consistency = m.ok ? double(consistent) / m.ok : 0;

@@ -38,10 +38,22 @@ struct FlightMetrics {
   std::vector<double> position_errors_m, rotation_errors_deg, mahalanobis_sq;
 };
 
-// Scores poses against truth. Throws InputError (naming poses_path) if a row
-// names a frame the ground truth does not have, or if frame ids repeat.
+struct EvaluationOptions {
+  // poses.csv has one row per frame in the flight's order (docs/dataset.md#poses):
+  // a row out of that order or a frame skipped between two rows is refused.
+  // false: any subset of the frames in any order (a peer's table); the
+  // frames without a row count as failures.
+  bool rows_in_flight_order = true;
+  // With rows_in_flight_order: the frames after the last row (a run ended
+  // early) count as failures instead of being refused.
+  bool partial = false;
+};
+
+// Scores poses against truth. Throws InputError (naming poses_path and the
+// row) if a row names a frame the ground truth does not have, if frame ids
+// repeat, or if the rows break `options`.
 FlightMetrics EvaluateFlight(const std::vector<FrameTruth>& truth, const std::vector<PoseRecord>& poses,
-                             const std::string& poses_path = "poses.csv");
+                             const std::string& poses_path = "poses.csv", const EvaluationOptions& options = {});
 
 // q-quantile (0..1) by linear interpolation; 0 for an empty input.
 double Quantile(std::vector<double> values, double q);

@@ -41,6 +41,24 @@ Pose PoseOf(const fb::Vec3d* position_rel, const fb::Quatd* q, const Vec3& origi
 }
 
 bool Finite3(const fb::Vec3d* v) { return std::isfinite(v->x()) && std::isfinite(v->y()) && std::isfinite(v->z()); }
+
+// The first index of `values` whose element `bad` refuses, or -1.
+template <typename T, typename Bad>
+long long FirstBad(std::span<const T> values, Bad bad) {
+  for (size_t i = 0; i < values.size(); ++i)
+    if (bad(values[i])) return static_cast<long long>(i);
+  return -1;
+}
+
+bool BadKeypoint(const TileKeypoint& k) {
+  return !std::isfinite(k.x) || !std::isfinite(k.y) || !std::isfinite(k.size) || !std::isfinite(k.angle) ||
+         !std::isfinite(k.response) || !(k.size >= 0);
+}
+bool BadPoint(const TilePoint3f& p) { return !std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z); }
+bool BadFloat(float v) { return !std::isfinite(v); }
+
+// The CRSs a tile's world frame may be in (docs/tile_format.md).
+bool KnownCrs(std::string_view crs) { return crs == "EPSG:21781" || crs == "EPSG:2056"; }
 bool UnitQuat(const fb::Quatd* q) {
   const double n2 = q->w() * q->w() + q->x() * q->x() + q->y() * q->y() + q->z() * q->z();
   return std::isfinite(n2) && std::abs(n2 - 1.0) < 1e-6;
@@ -237,6 +255,8 @@ void TileReader::ReadGeoTransform() {
 void TileReader::VerifyContent() {
   auto fail = [this](const std::string& what) { throw InputError(path_, what); };
   if (root_->crs() == nullptr) fail("no crs");
+  if (!KnownCrs(ViewOf(root_->crs())))
+    fail("crs '" + std::string(ViewOf(root_->crs())) + "' is not EPSG:21781 (LV03) or EPSG:2056 (LV95)");
   if (root_->origin() == nullptr || !Finite3(root_->origin())) fail("no finite origin");
   origin_ = Vec3(root_->origin()->x(), root_->origin()->y(), root_->origin()->z());
 
@@ -269,6 +289,16 @@ void TileReader::VerifyContent() {
   if (!feature_quality_.empty() && feature_quality_.size() != features)
     fail(std::to_string(feature_quality_.size()) + " feature quality values for " + std::to_string(features) +
          " keypoints");
+  if (descriptor_type_ < fb::DescriptorType::MIN || descriptor_type_ > fb::DescriptorType::MAX)
+    fail("unknown descriptor type " + std::to_string(static_cast<int>(descriptor_type_)));
+  // Every number handed on is finite: the checksum guards integrity, not
+  // the values a writer (or a forger) put in.
+  if (const long long i = FirstBad(keypoints_, BadKeypoint); i >= 0)
+    fail("keypoint " + std::to_string(i) + " has a non-finite coordinate, size, angle or response");
+  if (const long long i = FirstBad(points3d_, BadPoint); i >= 0)
+    fail("3D point " + std::to_string(i) + " is not finite");
+  if (const long long i = FirstBad(feature_quality_, BadFloat); i >= 0)
+    fail("feature quality " + std::to_string(i) + " is not finite");
 
   const size_t panoramas = num_panoramas();
   for (size_t i = 0; i < panoramas; ++i) {
@@ -287,6 +317,12 @@ void TileReader::VerifyContent() {
       fail("cutout " + std::to_string(i) + " lacks its id or pose");
     if (!Finite3(c->position()) || !UnitQuat(c->world_from_cam()))
       fail("cutout " + std::to_string(i) + " has a non-finite position or a non-unit quaternion");
+    if (c->kind() < fb::CutoutKind::MIN || c->kind() > fb::CutoutKind::MAX)
+      fail("cutout " + std::to_string(i) + " has the unknown kind " + std::to_string(static_cast<int>(c->kind())));
+    if (c->width() == 0 || c->height() == 0 || !(c->fx() > 0) || !(c->fy() > 0) || !std::isfinite(c->fx()) ||
+        !std::isfinite(c->fy()) || !std::isfinite(c->cx()) || !std::isfinite(c->cy()) ||
+        !std::isfinite(c->yaw_deg()) || !std::isfinite(c->pitch_deg()) || !std::isfinite(c->hfov_deg()))
+      fail("cutout " + std::to_string(i) + " has an empty size or a non-finite or non-positive intrinsic or angle");
     if (c->panorama() >= panoramas)
       fail("cutout " + std::to_string(i) + " refers to panorama " + std::to_string(c->panorama()) + " of " +
            std::to_string(panoramas));
@@ -343,6 +379,11 @@ void TileReader::VerifyContent() {
       if (p.cutout >= cutouts) fail("inverted file refers to cutout " + std::to_string(p.cutout));
     if (!word_idf_.empty() && word_idf_.size() != words) fail("word_idf size differs from the word count");
     if (!cutout_norms_.empty() && cutout_norms_.size() != cutouts) fail("cutout_norms size differs from the cutout count");
+    if (FirstBad(word_idf_, BadFloat) >= 0 || FirstBad(cutout_norms_, BadFloat) >= 0 ||
+        FirstBad(postings_, [](const TilePosting& p) { return !std::isfinite(p.weight); }) >= 0)
+      fail("global index has a non-finite weight, idf or norm");
+    if (gi->descriptor_type() < fb::DescriptorType::MIN || gi->descriptor_type() > fb::DescriptorType::MAX)
+      fail("global index has the unknown descriptor type " + std::to_string(static_cast<int>(gi->descriptor_type())));
   }
   const fb::Provenance* pv = root_->provenance();
   if (pv != nullptr && pv->stage_timings() != nullptr)

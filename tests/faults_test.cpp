@@ -9,6 +9,8 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <limits>
 #include <string>
 #include <thread>
 #include <vector>
@@ -26,6 +28,8 @@
 #include "builder/tile_writer.h"
 #include "common/dataset_io.h"
 #include "common/random.h"
+#include "common/tile_format.h"
+#include "common/tile_reader.h"
 #include "runtime/output_file.h"
 #include "common/yaml_keys.h"
 #include "runtime/poses_sink.h"
@@ -73,6 +77,7 @@ RunFiles MakeRun(const ScratchDir& dir, int frames) {
     cut.cx = 319.5;
     cut.cy = 179.5;
     cut.world_from_cam.position = pano.world_from_pano.position;
+    if (k == 1) cut.kind = fb::CutoutKind::AirView;  // a kind field present in the file
     cut.feature_begin = static_cast<uint32_t>(c.keypoints.size());
     cut.feature_count = 40;
     for (int i = 0; i < 40; ++i) {
@@ -596,6 +601,86 @@ TEST(FaultsFiles, TheMemoryTheMaximaNeedIsRefusedAboveTheLimit) {
   EXPECT_EQ(o.exit_code, 2) << o.log;
   EXPECT_NE(o.log.find(dir.File("profile.yaml") + ": the maxima need about"), std::string::npos) << o.log;
   EXPECT_FALSE(fs::exists(dir.File("poses.csv")));
+}
+
+// ---- tile contents behind a valid checksum ----------------------------------------------
+
+// Where a scalar field of a FlatBuffers table is stored (nullptr when it
+// holds its default and is not written); generated tables derive privately
+// from flatbuffers::Table, at the same address.
+template <typename T>
+const uint8_t* FieldAddress(const T* table, flatbuffers::voffset_t field) {
+  return reinterpret_cast<const flatbuffers::Table*>(table)->GetAddressOf(field);
+}
+
+// A tile's bytes with the payload's FlatBuffer at hand, to change values in
+// place and forge both checksums afterwards.
+struct ForgedTile {
+  std::string bytes;
+  const fb::Tile* root() const { return fb::GetTile(bytes.data() + kTilePayloadOffset); }
+  // Byte offset in `bytes` of something inside the payload.
+  size_t OffsetOf(const void* p) const { return static_cast<size_t>(static_cast<const char*>(p) - bytes.data()); }
+  void Put(size_t offset, const void* data, size_t size) { bytes.replace(offset, size, static_cast<const char*>(data), size); }
+  void WriteWithChecksums(const std::string& path) {
+    TileHeader h;
+    std::memcpy(&h, bytes.data(), sizeof h);
+    h.payload_checksum = Xxh64(bytes.data() + kTilePayloadOffset, h.payload_size);
+    h.header_checksum = TileHeaderChecksum(h);
+    std::memcpy(bytes.data(), &h, sizeof h);
+    WriteText(path, bytes);
+  }
+};
+
+// The checksum is an integrity check, not the validation: with it forged
+// over changed contents, NaN or infinite keypoints and 3D points, an unknown
+// cutout kind or descriptor type and an unknown CRS are still refused, each
+// naming the tile and what is wrong.
+TEST(FaultsTile, ForgedChecksumsDoNotCarryBadValuesIn) {
+  ScratchDir dir("forged");
+  const RunFiles run = MakeRun(dir, 1);
+  ASSERT_NO_THROW(TileReader::Open(run.tile));
+  const std::string original = ReadText(run.tile);
+  const float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
+  const uint8_t bad_kind = 7, bad_type = 9;
+  struct Forgery {
+    std::string what, needle;
+    std::function<void(ForgedTile*)> change;
+  };
+  const std::vector<Forgery> forgeries = {
+      {"NaN keypoint x", "keypoint 5 has a non-finite",
+       [&](ForgedTile* t) { t->Put(t->OffsetOf(t->root()->keypoints()->Get(5)), &nan, sizeof nan); }},
+      {"infinite keypoint size", "keypoint 0 has a non-finite",
+       [&](ForgedTile* t) { t->Put(t->OffsetOf(t->root()->keypoints()->Get(0)) + 8, &inf, sizeof inf); }},
+      {"NaN 3D point", "3D point 41 is not finite",
+       [&](ForgedTile* t) { t->Put(t->OffsetOf(t->root()->points3d()->Get(41)) + 4, &nan, sizeof nan); }},
+      {"unknown cutout kind", "cutout 1 has the unknown kind 7",
+       [&](ForgedTile* t) {
+         const auto* c = t->root()->cutouts()->Get(1);
+         ASSERT_NE(FieldAddress(c, fb::Cutout::VT_KIND), nullptr);
+         t->Put(t->OffsetOf(FieldAddress(c, fb::Cutout::VT_KIND)), &bad_kind, 1);
+       }},
+      {"unknown descriptor type", "unknown descriptor type 9",
+       [&](ForgedTile* t) {
+         t->Put(t->OffsetOf(FieldAddress(t->root(), fb::Tile::VT_DESCRIPTOR_TYPE)), &bad_type, 1);
+       }},
+      {"unknown CRS", "crs 'EPSG:99999' is not EPSG:21781 (LV03) or EPSG:2056 (LV95)",
+       [&](ForgedTile* t) { t->Put(t->OffsetOf(t->root()->crs()->data()), "EPSG:99999", 10); }},
+  };
+  for (const Forgery& f : forgeries) {
+    ForgedTile tile{original};
+    f.change(&tile);
+    ASSERT_NE(tile.bytes, original) << f.what;
+    const std::string path = dir.File("forged.mavdb");
+    tile.WriteWithChecksums(path);
+    try {
+      TileReader::Open(path);
+      ADD_FAILURE() << "opened a tile with " << f.what;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(f.needle), std::string::npos) << f.what << ": " << e.what();
+      EXPECT_EQ(std::string(e.what()).find("checksum"), std::string::npos) << "the checksum was forged: " << e.what();
+    }
+  }
 }
 
 // ---- the tools ---------------------------------------------------------------------------

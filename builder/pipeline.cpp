@@ -71,9 +71,18 @@ std::string ReadAll(const std::string& path) {
   return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
 }
 
+// XXH64 of a file's bytes, streamed.
 std::string FileHash(const std::string& path) {
-  const std::string s = ReadAll(path);
-  return Hex64(Xxh64(s.data(), s.size()));
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path, "cannot read");
+  Xxh64Stream hash;
+  std::vector<char> buffer(size_t{1} << 20);
+  while (in) {
+    in.read(buffer.data(), static_cast<std::streamsize>(buffer.size()));
+    hash.Update(buffer.data(), static_cast<size_t>(in.gcount()));
+  }
+  if (in.bad()) throw InputError(path, "read error");
+  return Hex64(hash.Digest());
 }
 
 // Accumulates the inputs of a stage as text; the stamp is their XXH64.
@@ -93,19 +102,50 @@ class Hasher {
   std::string text_;
 };
 
-bool StampMatches(const std::string& stamp_path, const std::string& hash, const std::vector<std::string>& outputs) {
-  std::error_code ec;
-  if (!fs::is_regular_file(stamp_path, ec)) return false;
-  std::ifstream in(stamp_path);
-  std::string line;
-  std::getline(in, line);
-  if (line != hash) return false;
-  for (const std::string& o : outputs)
-    if (!fs::exists(o, ec)) return false;
-  return true;
-}
+// The stamps of the work directory. A stamp holds the hash of its stage's
+// inputs, then one line per output: the XXH64 of the file as written and its
+// name. A cached output is reused only if its bytes still have that
+// checksum: one changed since (a flipped byte, a truncated or edited file)
+// is rebuilt and listed in changed(). Thread-safe.
+class StageStamps {
+ public:
+  bool Matches(const std::string& stamp_path, const std::string& hash, const std::vector<std::string>& outputs) {
+    std::error_code ec;
+    if (!fs::is_regular_file(stamp_path, ec)) return false;
+    std::ifstream in(stamp_path);
+    std::string line;
+    if (!std::getline(in, line) || line != hash) return false;
+    for (const std::string& o : outputs) {
+      // A stamp without the outputs' checksums cannot vouch for them.
+      if (!std::getline(in, line) || line.size() < 18 || line.substr(17) != fs::path(o).filename().string())
+        return false;
+      if (!fs::is_regular_file(o, ec)) return false;
+      if (line.substr(0, 16) != FileHash(o)) {
+        std::lock_guard<std::mutex> lock(mutex_);
+        changed_.push_back(o);
+        return false;
+      }
+    }
+    return true;
+  }
 
-void WriteStamp(const std::string& stamp_path, const std::string& hash) { WriteFileAtomic(stamp_path, hash + "\n"); }
+  void Write(const std::string& stamp_path, const std::string& hash, const std::vector<std::string>& outputs) {
+    std::string text = hash + "\n";
+    for (const std::string& o : outputs) text += FileHash(o) + " " + fs::path(o).filename().string() + "\n";
+    WriteFileAtomic(stamp_path, text);
+  }
+
+  std::vector<std::string> changed() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::vector<std::string> sorted = changed_;
+    std::sort(sorted.begin(), sorted.end());
+    return sorted;
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  std::vector<std::string> changed_;
+};
 
 // Runs f(i) for i in [0, n) on `threads` workers; f must not throw.
 template <typename F>
@@ -390,6 +430,7 @@ BuildReport RunBuild(const BuildOptions& options) {
                   std::to_string(c.failed) + " failed in " + Fmt("%.2f s", c.seconds) + Fmt(" (%.2f s CPU)", c.cpu_seconds));
   };
   std::mutex count_mutex;
+  StageStamps stamps;
   auto count = [&](const std::string& stage, int done, int cached, int failed) {
     std::lock_guard<std::mutex> lock(count_mutex);
     StageCounts& c = report.stages[stage];
@@ -418,7 +459,7 @@ BuildReport RunBuild(const BuildOptions& options) {
     const std::string origin_file = (fs::path(work) / "origin.txt").string();
     const std::string stamp = origin_file + ".stamp";
     const std::string hash = Hasher().Add("v", "model 1").Add("model", model_hash).Hex();
-    if (StampMatches(stamp, hash, {origin_file})) {
+    if (stamps.Matches(stamp, hash, {origin_file})) {
       std::istringstream in(ReadAll(origin_file));
       if (!(in >> origin.x() >> origin.y() >> origin.z())) throw InputError(origin_file, "malformed origin");
       count("model", 0, 1, 0);
@@ -431,7 +472,7 @@ BuildReport RunBuild(const BuildOptions& options) {
       origin = ((lo + hi) / 2).array().round().matrix();
       WriteFileAtomic(origin_file, FormatDouble(origin.x()) + " " + FormatDouble(origin.y()) + " " +
                                        FormatDouble(origin.z()) + "\n");
-      WriteStamp(stamp, hash);
+      stamps.Write(stamp, hash, {origin_file});
       count("model", 1, 0, 0);
     }
   }
@@ -452,7 +493,7 @@ BuildReport RunBuild(const BuildOptions& options) {
       p.stitch_hash = h.Hex();
       p.stitched_path = p.source.stitched ? p.source.files[0] : StitchedPanoramaPath(work, p.geotag.pano_id);
       const std::string stamp = (fs::path(work) / "stitch" / (p.geotag.pano_id + ".stamp")).string();
-      if (StampMatches(stamp, p.stitch_hash, {p.stitched_path})) {
+      if (stamps.Matches(stamp, p.stitch_hash, {p.stitched_path})) {
         count("stitch", 0, 1, 0);
         item_line("stitch", p, "cached");
         return;
@@ -465,7 +506,7 @@ BuildReport RunBuild(const BuildOptions& options) {
           throw InputError(p.stitched_path, "cannot write the stitched panorama");
         fs::rename(tmp, p.stitched_path);
       }
-      WriteStamp(stamp, p.stitch_hash);
+      stamps.Write(stamp, p.stitch_hash, {p.stitched_path});
       count("stitch", 1, 0, 0);
       item_line("stitch", p, std::to_string(pano.cols) + "x" + std::to_string(pano.rows) + Fmt(" %.2f s", SecondsSince(t)));
     } catch (const std::exception& e) {
@@ -492,7 +533,7 @@ BuildReport RunBuild(const BuildOptions& options) {
       p.pose_hash = h.Hex();
       const std::string file = (fs::path(work) / "pose" / (g.pano_id + ".txt")).string();
       const std::string stamp = (fs::path(work) / "pose" / (g.pano_id + ".stamp")).string();
-      if (StampMatches(stamp, p.pose_hash, {file})) {
+      if (stamps.Matches(stamp, p.pose_hash, {file})) {
         std::istringstream in(ReadAll(file));
         std::string line;
         std::map<std::string, std::string> kv;
@@ -539,7 +580,7 @@ BuildReport RunBuild(const BuildOptions& options) {
                          "\nscore_after=" + FormatDouble(p.score_after) + "\nreason=" + p.refine_reason +
                          "\nheight_source=" + gp.height_source + "\n";
       WriteFileAtomic(file, text);
-      WriteStamp(stamp, p.pose_hash);
+      stamps.Write(stamp, p.pose_hash, {file});
       count("pose", 1, 0, 0);
       item_line("pose", p,
                 std::string(p.refined ? "refined" : "unrefined (" + p.refine_reason + ")") + ", height from " +
@@ -575,7 +616,7 @@ BuildReport RunBuild(const BuildOptions& options) {
       std::vector<std::string> outputs;
       for (const CutoutSpec& s : specs) outputs.push_back(CutoutImagePath(work, p.geotag.pano_id, CutoutId(p.geotag.pano_id, s)));
       const std::string stamp = (fs::path(work) / "cutouts" / (p.geotag.pano_id + ".stamp")).string();
-      if (StampMatches(stamp, p.cutout_hash, outputs)) {
+      if (stamps.Matches(stamp, p.cutout_hash, outputs)) {
         count("cutouts", 0, 1, 0);
         item_line("cutouts", p, "cached");
         return;
@@ -590,7 +631,7 @@ BuildReport RunBuild(const BuildOptions& options) {
         if (!cv::imwrite(tmp, cutouts[k])) throw InputError(outputs[k], "cannot write the cutout");
         fs::rename(tmp, outputs[k]);
       }
-      WriteStamp(stamp, p.cutout_hash);
+      stamps.Write(stamp, p.cutout_hash, outputs);
       count("cutouts", 1, 0, 0);
       item_line("cutouts", p, std::to_string(specs.size()) + " cutouts" + Fmt(" %.2f s", SecondsSince(t)));
     } catch (const std::exception& e) {
@@ -624,7 +665,7 @@ BuildReport RunBuild(const BuildOptions& options) {
       std::vector<std::string> outputs;
       for (const CutoutSpec& s : specs) outputs.push_back(CoordinateMapPath(work, p.geotag.pano_id, CutoutId(p.geotag.pano_id, s)));
       const std::string stamp = (fs::path(work) / "coordmaps" / (p.geotag.pano_id + ".stamp")).string();
-      if (StampMatches(stamp, p.coord_hash, outputs)) {
+      if (stamps.Matches(stamp, p.coord_hash, outputs)) {
         count("coordmaps", 0, 1, 0);
         item_line("coordmaps", p, "cached");
         return;
@@ -640,7 +681,7 @@ BuildReport RunBuild(const BuildOptions& options) {
         valid += map.ValidFraction() / specs.size();
         WriteCoordinateMapExr(outputs[k], map);
       }
-      WriteStamp(stamp, p.coord_hash);
+      stamps.Write(stamp, p.coord_hash, outputs);
       count("coordmaps", 1, 0, 0);
       item_line("coordmaps", p, Fmt("%.0f%% of pixels on the model", 100 * valid) + Fmt(" %.2f s", SecondsSince(t)));
     } catch (const std::exception& e) {
@@ -665,7 +706,7 @@ BuildReport RunBuild(const BuildOptions& options) {
                            .Hex();
       const std::string file = (fs::path(work) / "features" / (p.geotag.pano_id + ".bin")).string();
       const std::string stamp = (fs::path(work) / "features" / (p.geotag.pano_id + ".stamp")).string();
-      if (StampMatches(stamp, p.feature_hash, {file})) {
+      if (stamps.Matches(stamp, p.feature_hash, {file})) {
         count("features", 0, 1, 0);
         item_line("features", p, "cached");
         return;
@@ -684,7 +725,7 @@ BuildReport RunBuild(const BuildOptions& options) {
         kept += all.back().size();
       }
       WriteCutoutFeatures(file, all);
-      WriteStamp(stamp, p.feature_hash);
+      stamps.Write(stamp, p.feature_hash, {file});
       count("features", 1, 0, 0);
       item_line("features", p, std::to_string(kept) + " features" + Fmt(" %.2f s", SecondsSince(t)));
     } catch (const std::exception& e) {
@@ -739,7 +780,7 @@ BuildReport RunBuild(const BuildOptions& options) {
         p.air_hash = hasher.Hex();
         const std::string file = (fs::path(work) / "airviews" / (p.geotag.pano_id + ".bin")).string();
         const std::string stamp = (fs::path(work) / "airviews" / (p.geotag.pano_id + ".stamp")).string();
-        if (StampMatches(stamp, p.air_hash, {file})) {
+        if (stamps.Matches(stamp, p.air_hash, {file})) {
           count("airviews", 0, 1, 0);
           item_line("airviews", p, "cached");
           return;
@@ -781,7 +822,7 @@ BuildReport RunBuild(const BuildOptions& options) {
           kept += all.back().size();
         }
         WriteCutoutFeatures(file, all);
-        WriteStamp(stamp, p.air_hash);
+        stamps.Write(stamp, p.air_hash, {file});
         count("airviews", 1, 0, 0);
         item_line("airviews", p, std::to_string(views.size()) + " views, " + Fmt("%.0f%% seen, ", 100 * seen) +
                                      std::to_string(kept) + " features" + Fmt(" %.2f s", SecondsSince(t)));
@@ -908,7 +949,7 @@ BuildReport RunBuild(const BuildOptions& options) {
     tile_hash.Add("index", hash);
     const std::string file = (fs::path(work) / "index" / "global_index.bin").string();
     const std::string stamp = (fs::path(work) / "index" / "global_index.stamp").string();
-    if (StampMatches(stamp, hash, {file})) {
+    if (stamps.Matches(stamp, hash, {file})) {
       content.global_index = ReadIndexCache(file);
       count("index", 0, 1, 0);
     } else {
@@ -919,7 +960,7 @@ BuildReport RunBuild(const BuildOptions& options) {
       content.global_index = BuildGlobalIndex(blocks, content.descriptor_type,
                                               DescriptorBytes(options.features.features.type), options.global_index);
       WriteIndexCache(file, content.global_index);
-      WriteStamp(stamp, hash);
+      stamps.Write(stamp, hash, {file});
       count("index", 1, 0, 0);
     }
     report.words = content.global_index.level_sizes.empty() ? 0 : content.global_index.level_sizes.back();
@@ -942,11 +983,11 @@ BuildReport RunBuild(const BuildOptions& options) {
     const std::string stamp = (fs::path(work) / "tile.stamp").string();
     // The stamp also names the output: another --out is another tile.
     const std::string stamp_hash = Hasher().Add("tile", hash).Add("out", fs::absolute(options.out_path).string()).Hex();
-    if (StampMatches(stamp, stamp_hash, {options.out_path})) {
+    if (stamps.Matches(stamp, stamp_hash, {options.out_path})) {
       count("tile", 0, 1, 0);
     } else {
       WriteTile(options.out_path, content);
-      WriteStamp(stamp, stamp_hash);
+      stamps.Write(stamp, stamp_hash, {options.out_path});
       count("tile", 1, 0, 0);
     }
     report.tile_bytes = fs::file_size(options.out_path);
@@ -955,6 +996,10 @@ BuildReport RunBuild(const BuildOptions& options) {
                   Fmt("%.1f MB", report.tile_bytes / 1e6));
   }
   stage_end("tile", t0);
+
+  report.changed_outputs = stamps.changed();
+  for (const std::string& o : report.changed_outputs)
+    progress.Line("[cache] " + o + " changed since it was written (checksum): rebuilt");
 
   // Timings of this run, for docs and inspection.
   {

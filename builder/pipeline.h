@@ -15,8 +15,11 @@
 // Work-directory cache: every stage writes its outputs and then a small
 // stamp file holding a hash of everything its outputs depend on (input file
 // contents, options, the stamps of the stages it reads from, the builder's
-// stage version). A stage whose stamp matches and whose outputs exist is
-// skipped; a stage interrupted midway has no stamp and is redone. So a rerun
+// stage version) and the XXH64 of each output as written. A stage whose
+// stamp matches and whose outputs still have those checksums is skipped; an
+// output changed since (a flipped byte, a truncated or edited file) is
+// rebuilt (BuildReport::changed_outputs); a stage interrupted midway has no
+// stamp and is redone. So a rerun
 // redoes only what changed: a new --cutout-hfov redoes cutouts, coordinate
 // maps, features, index and tile, but neither stitching nor poses.
 //
@@ -79,6 +82,7 @@ struct BuildReport {
   std::vector<std::string> stage_order;
   std::map<std::string, StageCounts> stages;
   std::vector<std::pair<std::string, std::string>> failed_panoramas;  // (pano_id, message), index order
+  std::vector<std::string> changed_outputs;  // cached outputs whose bytes changed since written: rebuilt
   int panoramas_total = 0;
   int panoramas_built = 0;
   int panoramas_refined = 0;

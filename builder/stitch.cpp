@@ -1,6 +1,8 @@
 #include "builder/stitch.h"
 
+#include <algorithm>
 #include <filesystem>
+#include <fstream>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -51,13 +53,47 @@ PanoramaSource LocatePanorama(const std::string& dataset_dir, const PanoramaGeot
   return source;
 }
 
+namespace {
+
+// Empty, or why the file is a cut JPEG: OpenCV decodes one with only a
+// warning on stderr and grey where the data ended. A JPEG (by its SOI
+// marker; tests write PNG bytes under .jpg names) must end with the EOI
+// marker, zero padding after it allowed.
+std::string TruncatedJpegProblem(const std::string& file) {
+  std::ifstream in(file, std::ios::binary | std::ios::ate);
+  const std::streamoff size = in.tellg();
+  if (!in || size < 4) return {};
+  unsigned char head[2] = {};
+  in.seekg(0);
+  in.read(reinterpret_cast<char*>(head), 2);
+  if (head[0] != 0xFF || head[1] != 0xD8) return {};
+  const std::streamoff tail_size = std::min<std::streamoff>(size, 4096);
+  std::string tail(static_cast<size_t>(tail_size), '\0');
+  in.seekg(size - tail_size);
+  in.read(tail.data(), tail_size);
+  size_t end = tail.find_last_not_of('\0');
+  if (end != std::string::npos && end >= 1 && static_cast<unsigned char>(tail[end - 1]) == 0xFF &&
+      static_cast<unsigned char>(tail[end]) == 0xD9)
+    return {};
+  return "truncated JPEG (no end-of-image marker)";
+}
+
+// The image of a panorama file, refused by name if missing, cut or undecodable.
+cv::Mat ReadPanoramaImage(const std::string& file, const std::string& what) {
+  if (!fs::is_regular_file(file)) throw InputError(file, what + " missing");
+  if (const std::string why = TruncatedJpegProblem(file); !why.empty()) throw InputError(file, what + ": " + why);
+  cv::Mat image = cv::imread(file, cv::IMREAD_COLOR);
+  if (image.empty()) throw InputError(file, what + " cannot be decoded");
+  return image;
+}
+
+}  // namespace
+
 cv::Mat StitchPanorama(const PanoramaSource& source) {
   const std::string who = "panorama " + source.pano_id + ": ";
   if (source.stitched) {
     const std::string& file = source.files.at(0);
-    if (!fs::is_regular_file(file)) throw InputError(file, who + "stitched image missing");
-    cv::Mat image = cv::imread(file, cv::IMREAD_COLOR);
-    if (image.empty()) throw InputError(file, who + "cannot decode the stitched image");
+    const cv::Mat image = ReadPanoramaImage(file, who + "stitched image");
     if (image.cols != 2 * image.rows)
       throw InputError(file, who + "stitched image is " + std::to_string(image.cols) + " x " +
                                  std::to_string(image.rows) + ", not 2:1 equirectangular");
@@ -69,9 +105,7 @@ cv::Mat StitchPanorama(const PanoramaSource& source) {
     for (int col = 0; col < grid.width; ++col) {
       const std::string& file = source.files[static_cast<size_t>(row * grid.width + col)];
       const std::string tile_name = "tile " + std::to_string(col) + "_" + std::to_string(row);
-      if (!fs::is_regular_file(file)) throw InputError(file, who + tile_name + " missing");
-      const cv::Mat tile = cv::imread(file, cv::IMREAD_COLOR);
-      if (tile.empty()) throw InputError(file, who + tile_name + " cannot be decoded");
+      const cv::Mat tile = ReadPanoramaImage(file, who + tile_name);
       if (tile.cols != kPanoramaTilePx || tile.rows != kPanoramaTilePx)
         throw InputError(file, who + tile_name + " is " + std::to_string(tile.cols) + " x " +
                                    std::to_string(tile.rows) + ", expected 512 x 512");

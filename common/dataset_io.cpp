@@ -8,6 +8,7 @@
 
 #include "common/csv.h"
 #include "common/error.h"
+#include "common/swiss_area.h"
 #include "common/yaml_keys.h"
 
 namespace mavloc {
@@ -185,6 +186,12 @@ std::vector<PanoramaGeotag> ReadPanoramaIndex(const std::string& path) {
     CheckRange(t, r, c_lat, g.lat_deg, -90, 90);
     g.lon_deg = t.Double(r, c_lon);
     CheckRange(t, r, c_lon, g.lon_deg, -180, 180);
+    // A dataset's world is LV03 or LV95 (dataset.json): a geotag outside
+    // their area would fail stages later, far from its row.
+    if (!kSwissGridArea.ContainsLat(g.lat_deg))
+      t.Fail(r, c_lat, "lat " + FormatDouble(g.lat_deg) + " is " + kSwissGridArea.OutsideText());
+    if (!kSwissGridArea.ContainsLon(g.lon_deg))
+      t.Fail(r, c_lon, "lon " + FormatDouble(g.lon_deg) + " is " + kSwissGridArea.OutsideText());
     g.height_m = t.OptionalDouble(r, c_h);
     g.orientation.yaw_deg = t.Double(r, c_yaw);
     CheckRange(t, r, c_yaw, g.orientation.yaw_deg, -360, 360);

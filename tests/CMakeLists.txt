@@ -47,7 +47,7 @@ mavloc_test(dataset_io_test LIBS mavloc_synth PROGRAMS mavloc-synth)
 # builder/
 mavloc_test(air_views_test LIBS mavloc_builder)
 mavloc_test(builder_test LIBS mavloc_synth PROGRAMS mavloc-build
-            SLOW "^Pipeline\\.(WorkDirectoryCacheRedoesOnlyWhatChanged|BadPanoramasAreRefusedByNameWhileTheOthersBuild)$")
+            SLOW "^Pipeline\\.(WorkDirectoryCacheRedoesOnlyWhatChanged|ChangedCachedOutputsAreRebuiltNotReused|BadPanoramasAreRefusedByNameWhileTheOthersBuild)$")
 mavloc_test(refine_test LIBS mavloc_synth PROGRAMS mavloc-synth SLOW "^Refine\\.TinySyntheticWorldMeetsTheIssueTargets$")
 mavloc_test(tile_test LIBS mavloc_builder PROGRAMS mavloc-build mavloc-inspect)
 mavloc_test(features_test LIBS mavloc_builder)

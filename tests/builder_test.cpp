@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <sstream>
@@ -671,6 +672,89 @@ TEST(Pipeline, WorkDirectoryCacheRedoesOnlyWhatChanged) {
   o.cutouts.hfov_deg = first_options.cutouts.hfov_deg;
   RunBuild(o);
   EXPECT_EQ(FileDigest(o.out_path), before);
+}
+
+// A panorama tile JPEG cut short decodes in OpenCV with only a warning (grey
+// where the data ended): the stitcher refuses it by name instead.
+TEST(Stitch, TruncatedTileJpegIsRefusedByName) {
+  const std::string src = TinyDataset();
+  const PanoramaGeotag g = ReadPanoramaIndex(src + "/panoramas/index.csv").at(0);
+  ScratchDir dir("stitch_cut");
+  const fs::path ds = dir.path() / "ds";
+  fs::create_directories(ds / "panoramas" / "tiles");
+  fs::copy(fs::path(src) / "panoramas" / "tiles" / g.pano_id, ds / "panoramas" / "tiles" / g.pano_id,
+           fs::copy_options::recursive);
+  PanoramaSource source = LocatePanorama(ds.string(), g);
+  ASSERT_NO_THROW(StitchPanorama(source));
+  const std::string cut = source.files.at(1);
+  ASSERT_EQ(static_cast<unsigned char>(testing::ReadText(cut)[0]), 0xFF) << "a real JPEG";
+  fs::resize_file(cut, fs::file_size(cut) * 2 / 3);
+  try {
+    StitchPanorama(source);
+    ADD_FAILURE() << "stitched a cut tile";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(cut + ": panorama " + g.pano_id), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("truncated JPEG"), std::string::npos) << e.what();
+  }
+}
+
+// A cached output is reused only while its bytes have the checksum its
+// stamp recorded: a flipped byte or a truncation of a features file, an
+// edited pose, a flipped byte in the index or in the tile are each rebuilt,
+// named in the report, and the tile comes out as before.
+TEST(Pipeline, ChangedCachedOutputsAreRebuiltNotReused) {
+  const SharedBuild& shared = TinyBuild();
+  ScratchDir dir("builder_changed");
+  BuildOptions o = shared.options;
+  o.out_path = dir.File("tiny.mavdb");
+  o.work_dir = dir.File("work");
+  {
+    testing::FileLock lock(SharedDataDir() + "/build.lock");  // no other process writes it meanwhile
+    fs::copy(shared.report.work_dir, o.work_dir, fs::copy_options::recursive);
+  }
+  RunBuild(o);  // another --out: only the tile is written
+  const uint64_t tile_digest = FileDigest(o.out_path);
+  std::vector<std::string> features;
+  for (const auto& e : fs::directory_iterator(fs::path(o.work_dir) / "features"))
+    if (e.path().extension() == ".bin") features.push_back(e.path().string());
+  std::sort(features.begin(), features.end());
+  ASSERT_GE(features.size(), 2u);
+  const std::string pose = (fs::path(o.work_dir) / "pose" / (fs::path(features[0]).stem().string() + ".txt")).string();
+  const std::string index = (fs::path(o.work_dir) / "index" / "global_index.bin").string();
+  auto flip = [](const std::string& path, size_t at) {
+    std::string bytes = testing::ReadText(path);
+    ASSERT_GT(bytes.size(), at);
+    bytes[at] = static_cast<char>(bytes[at] ^ 0x10);
+    testing::WriteText(path, bytes);
+  };
+  struct Change {
+    std::string file, stage;
+    std::function<void()> apply;
+  };
+  const std::vector<Change> changes = {
+      {features[0], "features", [&] { flip(features[0], testing::ReadText(features[0]).size() / 2); }},
+      {features[1], "features",
+       [&] { fs::resize_file(features[1], fs::file_size(features[1]) / 2); }},
+      {pose, "pose",
+       [&] {
+         std::string text = testing::ReadText(pose);
+         const size_t at = text.find("final=");
+         ASSERT_NE(at, std::string::npos);
+         text[at + 8] = text[at + 8] == '1' ? '2' : '1';
+         testing::WriteText(pose, text);
+       }},
+      {index, "index", [&] { flip(index, testing::ReadText(index).size() / 3); }},
+      {o.out_path, "tile", [&] { flip(o.out_path, 5000); }},
+  };
+  for (const Change& c : changes) {
+    SCOPED_TRACE(c.file);
+    c.apply();
+    const BuildReport r = RunBuild(o);
+    EXPECT_EQ(r.stages.at(c.stage).done, 1) << "rebuilt";
+    EXPECT_EQ(r.stages.at(c.stage).failed, 0);
+    EXPECT_EQ(r.changed_outputs, std::vector<std::string>{c.file});
+    EXPECT_EQ(FileDigest(o.out_path), tile_digest) << "the tile as before";
+  }
 }
 
 TEST(Pipeline, BadPanoramasAreRefusedByNameWhileTheOthersBuild) {

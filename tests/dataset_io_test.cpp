@@ -98,6 +98,9 @@ TEST(PanoramaIndex, RefusesMalformedInput) {
   expect(",47,8,,0,0,0,3,\n", {":2:1", "empty"});
   expect("a,47,8,,0,0,0,3,\na,47,8,,0,0,0,3,\n", {":3:1", "duplicate pano_id 'a'"});
   expect("a,97,8,,0,0,0,3,\n", {":2:2", "outside [-90, 90]"});
+  // Inside the globe but outside the Swiss grids of every dataset: refused at its row, not stages later.
+  expect("a,10,8.5,,0,0,0,3,\n", {":2:2", "lat 10 is outside the LV03/LV95 area"});
+  expect("a,47.3,170,,0,0,0,3,\n", {":2:3", "lon 170 is outside the LV03/LV95 area"});
   expect("a,47,east,,0,0,0,3,\n", {":2:3", "'east' is not a number"});
   expect("a,47,8,high,0,0,0,3,\n", {":2:4", "column 'height_m'"});
   expect("a,47,8,,0,0,0,3.5,\n", {":2:8", "not an integer"});

@@ -15,6 +15,7 @@
 #include "common/csv.h"
 #include "common/error.h"
 #include "common/geodesy.h"
+#include "common/swiss_area.h"
 
 namespace {
 
@@ -80,18 +81,6 @@ std::optional<double> ParseNumber(const std::string& s) {
   return v;
 }
 
-// The area where LV03 and LV95 are defined (EPSG's area of use of both:
-// Switzerland and Liechtenstein), in WGS84 degrees. Outside it the Swiss
-// projection still gives numbers, but they mean nothing.
-constexpr double kSwissMinLat = 45.82, kSwissMaxLat = 47.81, kSwissMinLon = 5.96, kSwissMaxLon = 10.49;
-
-std::string SwissAreaText() {
-  char text[128];
-  std::snprintf(text, sizeof text, "outside the LV03/LV95 area (lat %.2f..%.2f, lon %.2f..%.2f degrees)",
-                kSwissMinLat, kSwissMaxLat, kSwissMinLon, kSwissMaxLon);
-  return text;
-}
-
 // Checks that a WGS84 point is in range and in the Swiss area; the problem or "".
 std::string Wgs84Problem(const Vec3& p, int* bad_component) {
   if (std::abs(p[0]) > 90.0) {
@@ -102,13 +91,13 @@ std::string Wgs84Problem(const Vec3& p, int* bad_component) {
     *bad_component = 1;
     return "longitude must be within [-180, 180] degrees";
   }
-  if (p[0] < kSwissMinLat || p[0] > kSwissMaxLat) {
+  if (!mavloc::kSwissGridArea.ContainsLat(p[0])) {
     *bad_component = 0;
-    return "latitude " + mavloc::FormatDouble(p[0]) + " is " + SwissAreaText();
+    return "latitude " + mavloc::FormatDouble(p[0]) + " is " + mavloc::kSwissGridArea.OutsideText();
   }
-  if (p[1] < kSwissMinLon || p[1] > kSwissMaxLon) {
+  if (!mavloc::kSwissGridArea.ContainsLon(p[1])) {
     *bad_component = 1;
-    return "longitude " + mavloc::FormatDouble(p[1]) + " is " + SwissAreaText();
+    return "longitude " + mavloc::FormatDouble(p[1]) + " is " + mavloc::kSwissGridArea.OutsideText();
   }
   return "";
 }
@@ -135,9 +124,9 @@ class Converter {
     const Vec3 llh = area_->Wgs84FromWorld(p);
     int unused = 0;
     if (!llh.allFinite() || !Wgs84Problem(llh, &unused).empty()) {
-      *bad_component = llh.allFinite() && (llh[0] >= kSwissMinLat && llh[0] <= kSwissMaxLat) ? 0 : 1;
+      *bad_component = llh.allFinite() && mavloc::kSwissGridArea.ContainsLat(llh[0]) ? 0 : 1;
       return "the point (WGS84 " + mavloc::FormatFixed(llh[0], 4) + ", " + mavloc::FormatFixed(llh[1], 4) + ") is " +
-             SwissAreaText();
+             mavloc::kSwissGridArea.OutsideText();
     }
     return "";
   }

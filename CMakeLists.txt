@@ -7,6 +7,7 @@ project(mavloc VERSION 0.1.0 LANGUAGES CXX)
 option(MAVLOC_TESTS "Build the GoogleTest suite" ON)
 option(MAVLOC_BENCHMARKS "Build the benchmark programs (not part of the tests)" OFF)
 option(MAVLOC_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(MAVLOC_FUZZ "Build the libFuzzer targets of tests/fuzz (clang; tools/fuzz.sh)" OFF)
 option(MAVLOC_WERROR "Treat warnings as errors" OFF)
 option(MAVLOC_NATIVE "Tune for the build machine (-march=native); off: the drone is not the build machine" OFF)
 
@@ -30,6 +31,15 @@ add_compile_options(-Wall -Wextra -Wpedantic -Wno-deprecated-enum-enum-conversio
                     -Wno-deprecated-anon-enum-enum-conversion)
 if(MAVLOC_WERROR)
   add_compile_options(-Werror)
+endif()
+if(MAVLOC_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "MAVLOC_FUZZ needs clang (CXX=clang++): libFuzzer is part of it")
+  endif()
+  # Coverage for libFuzzer in every library, ASan + UBSan to turn memory
+  # errors into findings.
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
 endif()
 if(MAVLOC_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)

@@ -82,6 +82,9 @@ cv::FileStorage OpenStorage(const std::string& path) {
     throw InputError(path, std::string("not valid YAML/JSON: ") + e.err);
   }
   if (!fs.isOpened()) throw InputError(path, "not valid YAML/JSON");
+  // A root that is no mapping (a list, a scalar) makes every key lookup an
+  // OpenCV assertion.
+  if (!fs.root().isMap()) throw InputError(path, "not a mapping of keys (YAML/JSON)");
   return fs;
 }
 

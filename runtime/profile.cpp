@@ -205,6 +205,8 @@ RuntimeProfile RuntimeProfile::Load(const std::string& path) {
     throw InputError(path, std::string("not valid YAML: ") + e.err);
   }
   if (!fs.isOpened()) throw InputError(path, "not valid YAML");
+  // A root that is no mapping makes every key lookup an OpenCV assertion.
+  if (!fs.root().isMap()) throw InputError(path, "not a YAML mapping of keys");
   RuntimeProfile p;
   for (const ProfileField& f : kFields) {
     const cv::FileNode n = fs[f.key];

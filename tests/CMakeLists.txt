@@ -83,5 +83,7 @@ foreach(src IN LISTS MAVLOC_TEST_SOURCES)
     message(FATAL_ERROR "tests/${name}.cpp is not declared in tests/CMakeLists.txt (mavloc_test)")
   endif()
 endforeach()
+# The fuzz targets' corpus replay (tests/fuzz/).
+add_subdirectory(fuzz)
 # The MAVLink link tests: node-mavlink, the stand-in autopilot's programs.
 include(${CMAKE_CURRENT_SOURCE_DIR}/mavlink/node_decoder.cmake)

@@ -9,7 +9,7 @@
 #include "common/csv.h"
 #include "common/error.h"
 #include "common/swiss_area.h"
-#include "common/yaml_keys.h"
+#include "common/yaml_text.h"
 
 namespace mavloc {
 namespace {
@@ -269,7 +269,7 @@ int ReadImageSide(const cv::FileStorage& fs, const std::string& path, const char
 }  // namespace
 
 CameraInfo ReadCameraYaml(const std::string& path) {
-  RefuseDuplicateYamlKeys(path);
+  CheckYamlText(path);
   cv::FileStorage fs = OpenStorage(path);
   CameraInfo info;
   PinholeCamera& c = info.camera;

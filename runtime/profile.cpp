@@ -11,7 +11,7 @@
 #include <opencv2/core.hpp>
 
 #include "common/error.h"
-#include "common/yaml_keys.h"
+#include "common/yaml_text.h"
 
 namespace mavloc {
 namespace {
@@ -197,7 +197,7 @@ RuntimeProfile RuntimeProfile::Load(const std::string& path) {
     std::ifstream probe(path);
     if (!probe) throw InputError(path, "cannot open the profile");
   }
-  RefuseDuplicateYamlKeys(path);
+  CheckYamlText(path);
   cv::FileStorage fs;
   try {
     fs.open(path, cv::FileStorage::READ | cv::FileStorage::FORMAT_YAML);

@@ -31,7 +31,7 @@
 #include "common/tile_format.h"
 #include "common/tile_reader.h"
 #include "runtime/output_file.h"
-#include "common/yaml_keys.h"
+#include "common/yaml_text.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
 #include "tests/test_util.h"
@@ -508,6 +508,10 @@ TEST(FaultsFiles, CameraNumbersOutOfRangeAndDuplicatedKeysAreRefused) {
       {{d, "data: [ -2.0, 0.0, 0.0, 0.0, 0.0 ]"}, "fold the image"},
       {{"image_height: 360", "image_height: 360\nimage_width: 320"}, "duplicated key 'image_width'"},
       {{"   cols: 3", "   cols: 3\n   rows: 3"}, "duplicated key 'rows'"},
+      // Text OpenCV's reader mishandles: a document marker with text after it
+      // (found by fuzzing: it hung the parser), a control character.
+      {{"image_width: 640", "image_width: 640\n---%:1\n\xee---"}, "a document marker other than one '---'"},
+      {{"image_width: 640", "image_width: 6\x01" "40"}, "control character 1"},
   };
   for (const auto& [edit, needle] : cases) {
     WriteText(path, CameraText(edit.first, edit.second));
@@ -521,7 +525,7 @@ TEST(FaultsFiles, CameraNumbersOutOfRangeAndDuplicatedKeysAreRefused) {
   }
   // The same nested key under two parents is not a duplicate (the file above has rows in three matrices).
   WriteText(path, CameraText());
-  EXPECT_NO_THROW(RefuseDuplicateYamlKeys(path));
+  EXPECT_NO_THROW(CheckYamlText(path));
 }
 
 // The program refuses such a camera at start, naming it, before it

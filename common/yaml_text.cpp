@@ -1,0 +1,86 @@
+#include "common/yaml_text.h"
+
+#include <fstream>
+#include <map>
+#include <vector>
+
+#include "common/error.h"
+
+namespace mavloc {
+namespace {
+
+// Empty if the line is inside the subset's characters, else why; *column set.
+std::string BadCharacter(const std::string& line, bool last_line, int* column) {
+  bool in_comment = false, in_quotes = false;
+  for (size_t i = 0; i < line.size(); ++i) {
+    const unsigned char c = static_cast<unsigned char>(line[i]);
+    if (c == '"') in_quotes = !in_quotes;
+    if (c == '#' && !in_quotes) in_comment = true;
+    if (in_comment) continue;
+    *column = static_cast<int>(i) + 1;
+    if (c == '\r' && i + 1 == line.size() && !last_line) continue;  // CR LF
+    if (c == '\t') continue;
+    if (c < 0x20 || c == 0x7F) return "control character " + std::to_string(c) + " in the text";
+    if (c >= 0x80) return "a non-ASCII byte outside a comment";
+  }
+  return {};
+}
+
+}  // namespace
+
+void CheckYamlText(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return;
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  struct Mapping {
+    size_t indent;
+    std::map<std::string, int> keys;  // key -> line
+  };
+  std::vector<Mapping> open;  // the mappings enclosing the current line, outermost first
+  bool content_seen = false;  // a line other than the directive, the marker, a comment or blank
+  int number = 0;
+  for (size_t from = 0; from < text.size();) {
+    size_t to = text.find('\n', from);
+    const bool last_line = to == std::string::npos;
+    if (last_line) to = text.size();
+    const std::string line = text.substr(from, to - from);
+    from = to + 1;
+    ++number;
+    int column = 1;
+    if (const std::string why = BadCharacter(line, last_line, &column); !why.empty())
+      throw InputError(path, number, column, why);
+    const size_t indent = line.find_first_not_of(' ');
+    if (indent == std::string::npos || line[indent] == '#' || line[indent] == '\r') continue;
+    if (line[0] == '%') {
+      if (number != 1) throw InputError(path, number, 1, "a directive other than a first-line %YAML");
+      continue;
+    }
+    if (line.compare(0, 3, "---") == 0 || line.compare(0, 3, "...") == 0) {
+      std::string rest = line.substr(3);
+      if (!rest.empty() && rest.back() == '\r') rest.pop_back();
+      if (content_seen || !(rest.empty() || rest[0] == ' ' || rest[0] == '\t'))
+        throw InputError(path, number, 1, "a document marker other than one '---' before the keys");
+      continue;
+    }
+    content_seen = true;
+    size_t colon = std::string::npos;
+    for (size_t i = indent; i < line.size(); ++i) {
+      const char c = line[i];
+      if (c == ':' && (i + 1 == line.size() || line[i + 1] == ' ' || line[i + 1] == '\t' || line[i + 1] == '\r')) {
+        colon = i;
+        break;
+      }
+      if (c == ' ' || c == '"' || c == '\'' || c == '[' || c == '{' || c == '#') break;
+    }
+    if (colon == std::string::npos) continue;  // a continuation or a flow value, not a key
+    while (!open.empty() && open.back().indent > indent) open.pop_back();
+    if (open.empty() || open.back().indent < indent) open.push_back(Mapping{indent, {}});
+    const std::string key = line.substr(indent, colon - indent);
+    const auto [it, inserted] = open.back().keys.emplace(key, number);
+    if (!inserted)
+      throw InputError(path, number, static_cast<int>(indent) + 1,
+                       "duplicated key '" + key + "' (first on line " + std::to_string(it->second) + ")");
+  }
+}
+
+}  // namespace mavloc

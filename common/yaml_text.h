@@ -1,0 +1,23 @@
+// Checks of YAML text made before OpenCV's FileStorage reads it, for what
+// that reader gets wrong: a key given twice in one mapping (it silently
+// keeps one, so a camera or profile file would mean something else than it
+// reads), and text outside the plain subset the files of docs/dataset.md and
+// firmware_cfg/ use, on which it can loop forever (a fuzzed camera.yaml with
+// a document marker followed by text, "---%:1", hung OpenCV 4.6's parser).
+//
+// The subset: printable ASCII, tabs, LF line ends (CR only before LF), any
+// bytes inside comments; an optional first line "%YAML:1.0" (or another
+// version) and an optional "---" line right after it, no other directive
+// or document marker. Keys: a line's first token ending in ':' at that
+// line's indentation; its mapping is the nearest less indented key above.
+#pragma once
+
+#include <string>
+
+namespace mavloc {
+
+// Throws InputError(path, line, column, what) for the first problem. Reads
+// the file; a file that cannot be read is left to the YAML reader to report.
+void CheckYamlText(const std::string& path);
+
+}  // namespace mavloc

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# The test suite under AddressSanitizer + UndefinedBehaviorSanitizer
+# (MAVLOC_SANITIZE=ON): builds only the test programs, the programs they run
+# and the fuzz replays into build-asan/, then runs ctest there with every
+# sanitizer report fatal. Arguments go to ctest:
+#   tools/sanitize.sh              the whole suite
+#   tools/sanitize.sh -LE slow     the quick part
+# MAVLOC_SANITIZE_JOBS sets the build and ctest parallelism (default 2).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+JOBS="${MAVLOC_SANITIZE_JOBS:-2}"
+BUILD_DIR=build-asan
+tools/setup.sh --no-build
+mkdir -p "$BUILD_DIR"
+if [ ! -f "$BUILD_DIR/CMakeCache.txt" ]; then
+  cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMAVLOC_SANITIZE=ON >"$BUILD_DIR/configure.log" 2>&1 \
+    || { cat "$BUILD_DIR/configure.log"; exit 1; }
+fi
+# Every tests/<area>_test.cpp binary (each depends on the programs it runs)
+# and the fuzz replays.
+mapfile -t TARGETS < <(grep -o '^mavloc_test([a-z_]*' tests/CMakeLists.txt | sed 's/mavloc_test(//')
+for t in tile_reader csv yaml image_decoder mavlink; do TARGETS+=("replay_$t"); done
+start=$(date +%s)
+cmake --build "$BUILD_DIR" -j "$JOBS" --target "${TARGETS[@]}" >"$BUILD_DIR/build.log" 2>&1 \
+  || { grep -E "error" -A3 "$BUILD_DIR/build.log" | head -40; exit 1; }
+echo "sanitize: built ${#TARGETS[@]} targets in $(( $(date +%s) - start )) s"
+# halt_on_error: a UBSan report fails its test instead of scrolling by.
+export ASAN_OPTIONS="${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1}"
+export UBSAN_OPTIONS="${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1}"
+start=$(date +%s)
+cd "$BUILD_DIR"
+status=0
+ctest --output-on-failure -j "$JOBS" "$@" || status=$?
+echo "sanitize: ctest in $(( $(date +%s) - start )) s"
+exit $status

@@ -15,7 +15,7 @@ endif()
 target_link_libraries(mavloc_builder ${kind}
   mavloc_common embree OpenImageIO::OpenImageIO OpenEXR::OpenEXR
   opencv_core opencv_imgproc opencv_features2d opencv_imgcodecs opencv_flann Threads::Threads)
-# The view simulation extracts features with the runtime's extractor
-# (runtime/features.h), so database and query descriptors are of one kind.
-target_link_libraries(mavloc_builder ${kind} mavloc_runtime)
+# The view simulation extracts features with the extractor the runtime uses
+# (common/features/features.h), so database and query descriptors are of one kind.
+target_link_libraries(mavloc_builder ${kind} mavloc_features)
 mavloc_add_programs(builder mavloc_builder)

@@ -24,7 +24,6 @@ const char* kUsage =
     "  --threads N            workers, default 2\n"
     "  --no-refine            keep the geotag poses (no refinement against the model)\n"
     "  --max-features N       per cutout, default 2000\n"
-    "  --features orb|akaze   descriptor (the tile tells the runtime), default orb\n"
     "  --contrast-clip X      CLAHE clip limit before detection, 0 off, default 40\n"
     "  --presmooth SIGMA      Gaussian blur before detection, px, 0 off, default 1\n"
     "  --no-upright           ORB oriented by the intensity centroid (default: upright)\n"
@@ -126,9 +125,6 @@ int main(int argc, char** argv) {
     } else if (a == "--max-features") {
       if (!value(&v) || !ParseInt(v, &options.features.max_features_per_cutout))
         return Usage("--max-features needs a count");
-    } else if (a == "--features") {
-      if (!value(&v) || !mavloc::ParseFeatureType(v, &options.features.features.type))
-        return Usage("--features needs orb or akaze");
     } else if (a == "--contrast-clip") {
       double x = 0;
       if (!value(&v) || !ParseDouble(v, &x)) return Usage("--contrast-clip needs a number");

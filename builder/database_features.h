@@ -1,6 +1,6 @@
 // Database features of one cutout (issue 4, item 6): detect and describe on
 // simulated air views of the cutout (builder/view_simulation.h, the
-// runtime's own extractor, so database and query descriptors are of one
+// extractor the runtime uses, so database and query descriptors are of one
 // kind), keep only keypoints whose 3D point is valid and not on a depth
 // discontinuity, attach the exact 3D point and cap the count.
 //
@@ -29,7 +29,7 @@
 #include "builder/raycaster.h"
 #include "builder/view_simulation.h"
 #include "common/tile_format.h"
-#include "runtime/features.h"
+#include "common/features/features.h"
 
 namespace mavloc {
 

@@ -8,7 +8,7 @@
 #include <stdexcept>
 
 #include "common/random.h"
-#include "runtime/features.h"
+#include "common/features/features.h"
 
 namespace mavloc {
 

@@ -211,7 +211,10 @@ struct Model {
 };
 
 fb::DescriptorType TileDescriptorType(FeatureType t) {
-  return t == FeatureType::kAkaze ? fb::DescriptorType::AkazeBinary : fb::DescriptorType::OrbBinary;
+  switch (t) {
+    case FeatureType::kOrb: return fb::DescriptorType::OrbBinary;
+  }
+  return fb::DescriptorType::None;
 }
 
 // ---- global index cache ------------------------------------------------------
@@ -278,7 +281,7 @@ std::string FeatureOptionsText(const DatabaseFeatureOptions& o) {
   std::ostringstream t;
   const FeatureOptions& f = o.features;
   t << "type=" << FeatureTypeName(f.type) << " levels=" << f.pyramid_levels << " scale=" << f.scale_factor
-    << " fast=" << f.fast_threshold << " edge=" << f.edge_threshold_px << " akaze=" << f.akaze_threshold
+    << " fast=" << f.fast_threshold << " edge=" << f.edge_threshold_px
     << " clahe=" << FormatDouble(f.contrast_clip) << "/" << f.contrast_tile_px
     << " presmooth=" << FormatDouble(f.presmooth_sigma_px) << " upright=" << f.upright
     << " local_norm=" << FormatDouble(f.local_norm_sigma_px) << "/" << FormatDouble(f.local_norm_floor)

@@ -140,38 +140,34 @@ int SimulateAndExtract(const cv::Mat& cutout, const cv::Mat& valid_mask,
     throw std::invalid_argument("SimulateAndExtract: valid_mask must be 8-bit and of the cutout's size");
   FeatureOptions fo = feature_options;
   fo.max_keypoints = max_keypoints_per_view;
-  FeatureExtractor extractor(fo);
-  const int bytes = DescriptorBytes(fo.type);
+  FeatureExtractor extractor(fo, cutout.cols, cutout.rows);
   if (out->size() == 0) out->Clear(fo.type);
   const int before = out->size();
-  cv::Mat image, mask, descriptors;
-  std::vector<cv::KeyPoint> keypoints;
+  cv::Mat image, mask;
+  FeatureSet view_features(fo.max_keypoints);
   for (const SimulatedView& view : views) {
     RenderView(cutout, valid_mask, view, &image, &mask);
     cv::Matx33d sim_from_cutout;
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) sim_from_cutout(r, c) = view.sim_from_cutout(r, c);
-    extractor.Detect(image, mask, &keypoints, &descriptors, &sim_from_cutout);
+    extractor.Extract(image, mask, &view_features, &sim_from_cutout);
     const Eigen::Matrix3d cutout_from_sim = view.sim_from_cutout.inverse();
-    for (size_t i = 0; i < keypoints.size(); ++i) {
-      const cv::KeyPoint& k = keypoints[i];
-      const Eigen::Vector2d p = Apply(cutout_from_sim, k.pt.x, k.pt.y);
+    for (int i = 0; i < view_features.size(); ++i) {
+      const Keypoint& k = view_features.keypoints()[i];
+      const Eigen::Vector2d p = Apply(cutout_from_sim, k.x, k.y);
       const int px = static_cast<int>(std::lround(p.x())), py = static_cast<int>(std::lround(p.y()));
       if (px < 0 || py < 0 || px >= cutout.cols || py >= cutout.rows) continue;
       if (!valid_mask.empty() && valid_mask.at<uint8_t>(py, px) == 0) continue;
       // Local area change of the back-mapping, by finite differences.
-      const Eigen::Vector2d px1 = Apply(cutout_from_sim, k.pt.x + 1.0, k.pt.y) - p;
-      const Eigen::Vector2d py1 = Apply(cutout_from_sim, k.pt.x, k.pt.y + 1.0) - p;
+      const Eigen::Vector2d px1 = Apply(cutout_from_sim, k.x + 1.0, k.y) - p;
+      const Eigen::Vector2d py1 = Apply(cutout_from_sim, k.x, k.y + 1.0) - p;
       const double area = std::abs(px1.x() * py1.y() - px1.y() * py1.x());
-      Keypoint kp;
+      Keypoint kp = k;
       kp.x = static_cast<float>(p.x());
       kp.y = static_cast<float>(p.y());
-      kp.size_px = static_cast<float>(k.size * std::sqrt(area));
-      kp.angle_deg = k.angle;
-      kp.response = k.response;
-      kp.octave = static_cast<int16_t>(k.octave & 0xff);
+      kp.size_px = static_cast<float>(k.size_px * std::sqrt(area));
       kp.view_id = static_cast<int16_t>(view.view_id);
-      if (!out->Push(kp, descriptors.ptr<uint8_t>(static_cast<int>(i)), bytes)) return out->size() - before;
+      if (!out->Push(kp, view_features.descriptor(i), DescriptorBytes(fo.type))) return out->size() - before;
     }
   }
   return out->size() - before;

@@ -11,8 +11,8 @@
 // of a facade seen from where a drone flies, from the cutout's geometry) is a
 // SimulatedView with an explicit sim_from_cutout matrix.
 //
-// The extractor is the runtime's (runtime/features.h), so database and
-// query descriptors are of one kind.
+// The extractor is the one the runtime uses (common/features/features.h), so
+// database and query descriptors are of one kind.
 #pragma once
 
 #include <string>
@@ -21,7 +21,7 @@
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
 
-#include "runtime/features.h"
+#include "common/features/features.h"
 
 namespace mavloc {
 

@@ -11,6 +11,6 @@ else()
   set(kind INTERFACE)
 endif()
 target_link_libraries(mavloc_runtime ${kind}
-  mavloc_common opencv_core opencv_imgproc opencv_features2d opencv_calib3d opencv_flann
-  opencv_imgcodecs opencv_videoio PkgConfig::LIBV4L2 Threads::Threads)
+  mavloc_common mavloc_features opencv_core opencv_imgproc opencv_calib3d
+  opencv_videoio PkgConfig::LIBV4L2 PkgConfig::TURBOJPEG PkgConfig::LIBPNG Threads::Threads)
 mavloc_add_programs(runtime mavloc_runtime)

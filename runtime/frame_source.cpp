@@ -3,7 +3,6 @@
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 
 #include <fcntl.h>
 #include <libv4l2.h>
@@ -11,8 +10,9 @@
 #include <sys/ioctl.h>
 #include <sys/mman.h>
 #include <sys/select.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
@@ -38,18 +38,6 @@ void ToGray(const cv::Mat& image, cv::Mat* out) {
   else
     eight.copyTo(*out);
 }
-
-bool EndsWithJpegEoi(const std::vector<unsigned char>& b) {
-  // A JPEG ends with the EOI marker FF D9, possibly followed by padding
-  // zeros; libjpeg decodes a truncated file with a grey tail and a warning,
-  // so truncation is checked here.
-  size_t n = b.size();
-  while (n > 2 && b[n - 1] == 0) --n;
-  return n >= 4 && b[n - 2] == 0xFF && b[n - 1] == 0xD9;
-}
-
-bool IsJpeg(const std::vector<unsigned char>& b) { return b.size() >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF; }
-
 }  // namespace
 
 // ---- flight folder ------------------------------------------------------------
@@ -60,11 +48,24 @@ FlightFolderSource::FlightFolderSource(const std::string& flight_dir) : dir_(fli
   frames_ = ReadFrames((dir / "frames.csv").string());
   const fs::path camera = dir / "camera.yaml";
   if (fs::exists(camera)) camera_ = ReadCameraYaml(camera.string());
+  paths_.reserve(frames_.size());
+  for (const FrameRecord& r : frames_) paths_.push_back((dir / "images" / r.image).string());
+  if (camera_) {
+    expected_.width = camera_->camera.width;
+    expected_.height = camera_->camera.height;
+  }
+  // A compressed frame is smaller than its pixels four times over (a JPEG
+  // or PNG of a noisy colour image at the highest quality stays below 3
+  // bytes per pixel); without a camera, room for a 4K frame.
+  const size_t pixels = camera_ ? static_cast<size_t>(expected_.width) * expected_.height : size_t{3840} * 2160;
+  bytes_.resize(4 * pixels + (1 << 16));
 }
 
 FrameRead FlightFolderSource::Next(Frame* frame) {
   if (next_ >= frames_.size()) return FrameRead::kEnd;
-  const FrameRecord& r = frames_[next_++];
+  const FrameRecord& r = frames_[next_];
+  const std::string& path = paths_[next_];
+  ++next_;
   const SteadyClock::time_point start = SteadyClock::now();
   frame->frame_id = r.frame_id;
   frame->t_s = r.t_s;
@@ -74,32 +75,60 @@ FrameRead FlightFolderSource::Next(Frame* frame) {
   frame->mag_yaw_deg = r.mag_yaw_deg;
   frame->agl_m = r.agl_m;
   frame->message.clear();
-  const std::string path = (fs::path(dir_) / "images" / r.image).string();
   auto bad = [&](const std::string& why) {
     frame->message = path + ": " + why;
     frame->captured = SteadyClock::now();
     frame->capture_ms = MsBetween(start, frame->captured);
     return FrameRead::kBadFrame;
   };
-  std::ifstream in(path, std::ios::binary | std::ios::ate);
-  if (!in) return bad(fs::exists(path) ? "cannot read the image" : "image missing");
-  const std::streamsize size = in.tellg();
-  if (size <= 0) return bad("image file is empty");
-  bytes_.resize(static_cast<size_t>(size));
-  in.seekg(0);
-  if (!in.read(reinterpret_cast<char*>(bytes_.data()), size)) return bad("cannot read the image");
-  if (IsJpeg(bytes_) && !EndsWithJpegEoi(bytes_)) return bad("truncated JPEG (no end-of-image marker)");
-  cv::Mat decoded;
-  try {
-    decoded = cv::imdecode(bytes_, cv::IMREAD_UNCHANGED);
-  } catch (const cv::Exception& e) {
-    return bad(std::string("corrupt image: ") + e.err);
-  }
-  if (decoded.empty()) return bad("corrupt image (cannot decode as JPEG or PNG)");
-  ToGray(decoded, &frame->gray);
+  size_t size = 0;
+  if (const char* why = ReadImageFile(path, &size)) return bad(why);
+  const char* why = nullptr;
+  ImageSize image;
+  if (!decoder_.ReadSize(bytes_.data(), size, &image, &why)) return bad(why);
+  if (expected_.width == 0) expected_ = image;  // no camera.yaml: the first frame sets the size
+  if (image.width != expected_.width || image.height != expected_.height)
+    return bad("image is " + std::to_string(image.width) + "x" + std::to_string(image.height) +
+               " but the camera is " + std::to_string(expected_.width) + "x" + std::to_string(expected_.height));
+  frame->gray.create(image.height, image.width, CV_8UC1);  // allocates on the first frame only
+  if (!decoder_.DecodeGray(bytes_.data(), size, frame->gray.data, image.width, image.height, frame->gray.step,
+                           &why))
+    return bad(why);
   frame->captured = SteadyClock::now();
   frame->capture_ms = MsBetween(start, frame->captured);
   return FrameRead::kFrame;
+}
+
+const char* FlightFolderSource::ReadImageFile(const std::string& path, size_t* size) {
+  // O_NONBLOCK: a FIFO or device in the folder must not block the run.
+  const int fd = open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0) return errno == ENOENT ? "image missing" : "cannot read the image";
+  struct stat st {};
+  const char* why = nullptr;
+  if (fstat(fd, &st) != 0) {
+    why = "cannot read the image";
+  } else if (S_ISDIR(st.st_mode)) {
+    why = "image is a directory";
+  } else if (!S_ISREG(st.st_mode)) {
+    why = "image is not a regular file";
+  } else if (st.st_size <= 0) {
+    why = "image file is empty";
+  } else if (static_cast<size_t>(st.st_size) > bytes_.size()) {
+    why = "image file is larger than a frame of the camera's size can be";
+  } else {
+    size_t got = 0;
+    const size_t want = static_cast<size_t>(st.st_size);
+    while (got < want) {
+      const ssize_t n = read(fd, bytes_.data() + got, want - got);
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) break;
+      got += static_cast<size_t>(n);
+    }
+    if (got != want) why = "cannot read the image (short read)";
+    *size = got;
+  }
+  close(fd);
+  return why;
 }
 
 std::string FlightFolderSource::Describe() const {
@@ -174,9 +203,10 @@ V4l2Source::V4l2Source(const std::string& device, int width, int height, long lo
   if (!(cap.capabilities & V4L2_CAP_VIDEO_CAPTURE)) fail("not a video capture device");
   if (!(cap.capabilities & V4L2_CAP_STREAMING)) fail("the device does not support streaming I/O");
 
-  // YUYV first (Y is the gray image, no decoding), MJPEG second.
+  // GREY first (the image itself), YUYV second (Y is the gray image, no
+  // decoding), MJPEG third.
   bool format_ok = false;
-  for (unsigned fourcc : {V4L2_PIX_FMT_YUYV, V4L2_PIX_FMT_MJPEG}) {
+  for (unsigned fourcc : {V4L2_PIX_FMT_GREY, V4L2_PIX_FMT_YUYV, V4L2_PIX_FMT_MJPEG}) {
     v4l2_format fmt{};
     fmt.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
     fmt.fmt.pix.width = static_cast<unsigned>(width);
@@ -192,7 +222,7 @@ V4l2Source::V4l2Source(const std::string& device, int width, int height, long lo
     format_ok = true;
     break;
   }
-  if (!format_ok) fail("the camera takes neither YUYV nor MJPEG at this size");
+  if (!format_ok) fail("the camera takes none of GREY, YUYV, MJPEG at this size");
 
   v4l2_requestbuffers req{};
   req.count = static_cast<unsigned>(buffers);
@@ -279,24 +309,9 @@ FrameRead V4l2Source::Next(Frame* frame) {
   const uint8_t* data = static_cast<const uint8_t*>(buffers_[buf.index].start);
   if (buf.flags & V4L2_BUF_FLAG_ERROR) {
     result = bad("the driver flagged the frame as corrupt");
-  } else if (pixel_format_ == V4L2_PIX_FMT_YUYV) {
-    if (buf.bytesused < static_cast<unsigned>(width_ * height_ * 2)) {
-      result = bad("short YUYV frame");
-    } else {
-      frame->gray.create(height_, width_, CV_8UC1);
-      for (int y = 0; y < height_; ++y) {
-        const uint8_t* src = data + static_cast<size_t>(y) * width_ * 2;
-        uint8_t* dst = frame->gray.ptr<uint8_t>(y);
-        for (int x = 0; x < width_; ++x) dst[x] = src[2 * x];  // Y0 U Y1 V
-      }
-    }
   } else {
-    const cv::Mat raw(1, static_cast<int>(buf.bytesused), CV_8UC1, const_cast<uint8_t*>(data));
-    cv::Mat decoded = cv::imdecode(raw, cv::IMREAD_GRAYSCALE);
-    if (decoded.empty())
-      result = bad("corrupt MJPEG frame");
-    else
-      decoded.copyTo(frame->gray);
+    frame->gray.create(height_, width_, CV_8UC1);  // allocates on the first frame only
+    if (const char* why = ConvertToGray(data, buf.bytesused, &frame->gray)) result = bad(why);
   }
   Xioctl(fd_, VIDIOC_QBUF, &buf);  // give the buffer back whatever happened
   if (result == FrameRead::kFrame) {
@@ -306,9 +321,33 @@ FrameRead V4l2Source::Next(Frame* frame) {
   return result;
 }
 
+const char* V4l2Source::ConvertToGray(const uint8_t* data, size_t bytes, cv::Mat* gray) {
+  const size_t w = static_cast<size_t>(width_);
+  if (pixel_format_ == V4L2_PIX_FMT_GREY) {
+    if (bytes < w * height_) return "short GREY frame";
+    for (int y = 0; y < height_; ++y) std::memcpy(gray->ptr<uint8_t>(y), data + y * w, w);
+    return nullptr;
+  }
+  if (pixel_format_ == V4L2_PIX_FMT_YUYV) {
+    if (bytes < 2 * w * height_) return "short YUYV frame";
+    for (int y = 0; y < height_; ++y) {
+      const uint8_t* src = data + y * w * 2;
+      uint8_t* dst = gray->ptr<uint8_t>(y);
+      for (size_t x = 0; x < w; ++x) dst[x] = src[2 * x];  // Y0 U Y1 V
+    }
+    return nullptr;
+  }
+  const char* why = nullptr;
+  ImageSize size;
+  if (!decoder_.ReadSize(data, bytes, &size, &why)) return why;
+  if (size.width != width_ || size.height != height_) return "MJPEG frame of another size than the camera's";
+  if (!decoder_.DecodeGray(data, bytes, gray->data, width_, height_, gray->step, &why)) return why;
+  return nullptr;
+}
+
 std::string V4l2Source::Describe() const {
   return "V4L2 camera " + device_ + " " + std::to_string(width_) + "x" + std::to_string(height_) +
-         (pixel_format_ == V4L2_PIX_FMT_YUYV ? " YUYV" : " MJPEG");
+         (pixel_format_ == V4L2_PIX_FMT_GREY ? " GREY" : pixel_format_ == V4L2_PIX_FMT_YUYV ? " YUYV" : " MJPEG");
 }
 
 }  // namespace mavloc

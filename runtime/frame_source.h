@@ -5,8 +5,10 @@
 // bad_frame item with a message, never a crash and never a missing row.
 //
 // Sources are used by one thread only (the capture thread of
-// runtime/pipeline.h). Decoding allocates (OpenCV codecs): capture is outside
-// the zero-allocation set of DESIGN.md, which starts at matching.
+// runtime/pipeline.h). The flight folder and the camera decode into buffers
+// sized at start-up (runtime/image_decoder.h): after the first frame a
+// source allocates nothing per frame of its own; the JPEG/PNG codec
+// libraries keep their own per-decode working memory.
 #pragma once
 
 #include <memory>
@@ -18,6 +20,7 @@
 
 #include "common/dataset_io.h"
 #include "runtime/budget.h"
+#include "runtime/image_decoder.h"
 
 namespace mavloc {
 
@@ -55,10 +58,12 @@ class FrameSource {
   virtual bool live() const { return false; }
 };
 
-// DATASET.md flight folder: frames.csv (required) + images/ + camera.yaml
-// (optional here: --camera can replace it). Throws InputError at
+// DATASET.md flight folder: frames.csv (required) + images/ (JPEG or PNG) +
+// camera.yaml (optional here: --camera can replace it). Throws InputError at
 // construction if frames.csv or camera.yaml is malformed (the run refuses to
-// start); a missing, unreadable, truncated or corrupt image is a kBadFrame.
+// start). A missing, unreadable, empty, truncated or corrupt image, one of
+// another size than camera.yaml's (or, without it, the first frame's), and
+// a directory or FIFO in its place are each a kBadFrame (never waited on).
 class FlightFolderSource : public FrameSource {
  public:
   explicit FlightFolderSource(const std::string& flight_dir);
@@ -68,11 +73,17 @@ class FlightFolderSource : public FrameSource {
   long long expected_frames() const override { return static_cast<long long>(frames_.size()); }
 
  private:
+  // Reads the image file into bytes_; nullptr, or why not.
+  const char* ReadImageFile(const std::string& path, size_t* size);
+
   std::string dir_;
   std::vector<FrameRecord> frames_;
+  std::vector<std::string> paths_;  // images/<image> of every frame
   std::optional<CameraInfo> camera_;
+  ImageSize expected_;              // camera.yaml's size, or the first frame's
   size_t next_ = 0;
-  std::vector<unsigned char> bytes_;  // file contents, reused
+  std::vector<uint8_t> bytes_;      // file contents, sized at construction
+  ImageDecoder decoder_;
 };
 
 // A video file through cv::VideoCapture. frame_id counts from 0; t_s is the
@@ -95,9 +106,11 @@ class VideoFileSource : public FrameSource {
   double fps_ = 0;
 };
 
-// A V4L2 camera through libv4l2: VIDIOC_S_FMT (YUYV preferred, else MJPEG),
-// VIDIOC_REQBUFS with V4L2_MEMORY_MMAP, v4l2_mmap of every buffer,
-// QBUF/DQBUF streaming; YUYV keeps the Y channel, MJPEG is decoded to gray.
+// A V4L2 camera through libv4l2: VIDIOC_S_FMT (GREY preferred, then YUYV,
+// then MJPEG), VIDIOC_REQBUFS with V4L2_MEMORY_MMAP, v4l2_mmap of every
+// buffer, QBUF/DQBUF streaming; GREY is copied, YUYV keeps the Y channel,
+// MJPEG is decoded to gray (runtime/image_decoder.h), each into the frame's
+// buffer.
 // Throws InputError(device, ...) at construction if the device is absent,
 // is not a streaming capture device, or takes neither format at that size.
 // max_frames > 0 ends the stream after that many frames (tests, replays).
@@ -112,6 +125,8 @@ class V4l2Source : public FrameSource {
 
  private:
   void Close();
+  // The dequeued buffer into *gray (sized width_ x height_); nullptr, or why not.
+  const char* ConvertToGray(const uint8_t* data, size_t bytes, cv::Mat* gray);
   std::string device_;
   int fd_ = -1;
   int width_ = 0, height_ = 0;
@@ -125,6 +140,7 @@ class V4l2Source : public FrameSource {
   long long max_frames_ = 0;
   long long next_id_ = 0;
   double t0_s_ = -1;
+  ImageDecoder decoder_;
 };
 
 }  // namespace mavloc

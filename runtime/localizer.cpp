@@ -21,10 +21,9 @@ FeatureType QueryFeatureTypeForTile(const TileReader& tile) {
     throw InputError(tile.path(), "the tile holds no features: nothing to match against");
   switch (tile.descriptor_type()) {
     case fb::DescriptorType::OrbBinary: return FeatureType::kOrb;
-    case fb::DescriptorType::AkazeBinary: return FeatureType::kAkaze;
     default:
       throw InputError(tile.path(), std::string("descriptor type '") + DescriptorTypeName(tile.descriptor_type()) +
-                                        "' is not extracted by the runtime (orb or akaze)");
+                                        "' is not extracted by the runtime (orb only)");
   }
 }
 
@@ -93,20 +92,18 @@ FrontEnd::FrontEnd(const CameraInfo& camera, const RuntimeProfile& profile, cons
   FeatureOptions fo = tile_features;
   fo.max_keypoints = profile.max_keypoints;
   fo.fast_threshold = profile.fast_threshold;
-  extractor_ = std::make_unique<FeatureExtractor>(fo);
   const PinholeCamera& c = camera_.camera;
+  extractor_ = std::make_unique<FeatureExtractor>(fo, c.width, c.height);
   if (profile.UsesVanishingPoint()) vertical_ = std::make_unique<VerticalEdgeSampler>(c.width, c.height);
   undistorted_image_.create(c.height, c.width, CV_8UC1);
   if (c.HasDistortion()) {
     cv::Mat map_x, map_y;
     c.UndistortionMaps(undistorted_, &map_x, &map_y);
-    cv::convertMaps(map_x, map_y, map1_, map2_, CV_16SC2);
+    undistort_ = std::make_unique<RemapTable>(map_x, map_y, c.width, c.height);
     // Pixels that map outside the raw image are black after remap; their
     // edge would make features. Mask them, with a margin for the descriptor.
-    cv::Mat ones(c.height, c.width, CV_8UC1, cv::Scalar(255));
-    cv::Mat valid;
-    cv::remap(ones, valid, map1_, map2_, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
-    cv::threshold(valid, mask_, 254, 255, cv::THRESH_BINARY);
+    const cv::Mat ones(c.height, c.width, CV_8UC1, cv::Scalar(255));
+    undistort_->Apply(ones, &mask_, 0);
     cv::erode(mask_, mask_, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(9, 9)), cv::Point(-1, -1), 2);
   }
 }
@@ -152,8 +149,8 @@ void FrontEnd::Prepare(FrameRead read, const Frame& frame, PreparedFrame* out) {
   StageClock clock;
   try {
     const cv::Mat* image = &frame.gray;
-    if (!map1_.empty()) {
-      cv::remap(frame.gray, undistorted_image_, map1_, map2_, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+    if (undistort_) {
+      undistort_->Apply(frame.gray, &undistorted_image_, 0);
       image = &undistorted_image_;
     }
     clock.Lap(&out->times, Stage::kUndistort);

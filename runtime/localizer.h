@@ -36,10 +36,10 @@
 
 #include "common/absolute_pose.h"
 #include "common/dataset_io.h"
+#include "common/features/features.h"
 #include "common/geodesy.h"
 #include "common/tile_reader.h"
 #include "runtime/budget.h"
-#include "runtime/features.h"
 #include "runtime/frame_source.h"
 #include "runtime/matcher.h"
 #include "runtime/profile.h"
@@ -106,7 +106,7 @@ class FrontEnd {
   CameraInfo camera_;
   PinholeCamera undistorted_;
   double budget_ms_;
-  cv::Mat map1_, map2_;  // fixed-point remap tables (cv::convertMaps)
+  std::unique_ptr<RemapTable> undistort_;  // raw -> undistorted pixels (none without distortion)
   cv::Mat mask_;         // valid (non-border) pixels of the undistorted image
   cv::Mat undistorted_image_;
   std::unique_ptr<FeatureExtractor> extractor_;

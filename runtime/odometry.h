@@ -1,5 +1,5 @@
 // Monocular visual odometry between consecutive frames, on the features the
-// front end already extracted (runtime/features.h), and the tracking stage
+// front end already extracted (common/features/features.h), and the tracking stage
 // of the runtime pipeline that feeds it, with the global fixes, into the
 // filter of runtime/tracker.h.
 //
@@ -35,7 +35,7 @@
 #include "common/dataset_io.h"
 #include "common/geodesy.h"
 #include "runtime/budget.h"
-#include "runtime/features.h"
+#include "common/features/features.h"
 #include "runtime/matcher.h"
 #include "runtime/profile.h"
 #include "runtime/relative_pose.h"

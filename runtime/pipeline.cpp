@@ -8,6 +8,8 @@
 #include <thread>
 #include <vector>
 
+#include "runtime/frame_probe.h"
+
 namespace mavloc {
 namespace {
 
@@ -41,6 +43,7 @@ class Emitter {
     ++stats_->frames;
     ++stats_->by_status[static_cast<int>(record_.status)];
     ++stats_->by_source[static_cast<int>(record_.source)];
+    FrameDone(frame.frame_id);
     if (record_.status == PoseStatus::kBadFrame) {
       if (logged_ < options_.max_logged_messages)
         std::fprintf(stderr, "mavloc-localize: bad frame %lld: %s\n", frame.frame_id, frame.message.c_str());

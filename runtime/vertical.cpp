@@ -5,7 +5,8 @@
 #include <cstdint>
 
 #include <Eigen/Eigenvalues>
-#include <opencv2/imgproc.hpp>
+
+#include "common/features/image_ops.h"
 
 namespace mavloc {
 
@@ -30,8 +31,7 @@ void VerticalEdgeSampler::Sample(const cv::Mat& gray, const cv::Mat& mask, EdgeS
   out->Clear();
   if (gray.empty() || gray.type() != CV_8UC1 || gray.size() != gx_.size()) return;
   const bool masked = !mask.empty() && mask.size() == gray.size() && mask.type() == CV_8UC1;
-  cv::Sobel(gray, gx_, CV_16S, 1, 0, cv::FILTER_SCHARR);  // writes into the allocated images
-  cv::Sobel(gray, gy_, CV_16S, 0, 1, cv::FILTER_SCHARR);
+  ScharrGradients(gray, &gx_, &gy_);  // into the images allocated at construction
   // A vertical image line has a horizontal gradient: |gy| <= tan(max) |gx|.
   const float tan_max = static_cast<float>(std::tan(DegToRad(options_.max_line_tilt_deg)));
   const int min_mag2 = static_cast<int>(options_.min_gradient * options_.min_gradient);

@@ -14,6 +14,17 @@ foreach(src IN LISTS MAVLOC_TEST_SOURCES)
     MAVLOC_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
+# The suites that count heap allocations link the counter (tests/support).
+foreach(name features_test matcher_test ransac_test runtime_test tracking_test end_to_end_test)
+  if(TARGET ${name})
+    target_link_libraries(${name} PRIVATE mavloc_alloc_counter)
+  endif()
+endforeach()
+# The end-to-end test also preloads it into mavloc-localize.
+if(TARGET end_to_end_test)
+  target_compile_definitions(end_to_end_test PRIVATE
+    MAVLOC_ALLOC_COUNTER_LIB="$<TARGET_FILE:mavloc_alloc_counter>")
+endif()
 # The tile tests run mavloc-inspect as a program.
 if(TARGET tile_test AND TARGET mavloc-inspect)
   add_dependencies(tile_test mavloc-inspect)

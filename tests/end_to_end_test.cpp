@@ -14,12 +14,14 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <string>
 
 #include <gtest/gtest.h>
 
 #include "builder/pipeline.h"
 #include "common/dataset_io.h"
+#include "tests/support/alloc_counter.h"
 #include "tests/test_util.h"
 #include "tools/eval_plots.h"
 #include "tools/evaluation.h"
@@ -170,6 +172,50 @@ TEST(EndToEnd, TinyTrackingGivesEveryFrameAPose) {
   EXPECT_LE(yaw_rmse, 2.0);
   EXPECT_EQ(inside_wrongly, 0);
   EXPECT_EQ(m.gross_error_rate, 0.0);
+}
+
+// Issue 19 on tiny: the whole mavloc-localize process, counted from outside
+// (the allocation counter preloaded, tests/support/alloc_counter.h), with
+// the product's default profile (tracking on; --deterministic, so that no
+// frame is cut short by a loaded machine) on the flight folder of
+// 640 x 360 JPEG frames, one and two threads: after a warm-up of
+// kWarmupFrames frames, no frame allocates on the heap outside the JPEG
+// decoder. The decoder's own allocations are counted apart and printed
+// (docs/runtime.md has them).
+TEST(EndToEnd, TinyFlightAllocatesNothingPerSteadyStateFrame) {
+  if (!alloc_counter::Available()) GTEST_SKIP() << "allocation counting is off (AddressSanitizer owns malloc)";
+  constexpr int kWarmupFrames = 10;
+  const World& world = TinyWorld();
+  for (int threads : {1, 2}) {
+    SCOPED_TRACE("--threads " + std::to_string(threads));
+    testing::ScratchDir scratch("e2e_alloc");
+    const std::string counts = scratch.File("counts.txt");
+    const std::string cmd = "MAVLOC_ALLOC_COUNTS=" + counts + " LD_PRELOAD=" + MAVLOC_ALLOC_COUNTER_LIB + " " +
+                            (fs::path(MAVLOC_BIN_DIR) / "mavloc-localize").string() + " --db " + world.tile +
+                            " --flight " + world.dataset + "/flights/flight_00 --out " + scratch.File("poses.csv") +
+                            " --threads " + std::to_string(threads) + " --deterministic > " + scratch.File("log.txt") +
+                            " 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << testing::ReadText(scratch.File("log.txt"));
+    std::ifstream in(counts);
+    std::vector<std::array<long long, 3>> frames;  // frame_id, allocations, decoder allocations
+    std::array<long long, 3> f{};
+    while (in >> f[0] >> f[1] >> f[2]) frames.push_back(f);
+    ASSERT_EQ(frames.size(), ReadFrames(world.dataset + "/flights/flight_00/frames.csv").size());
+    // The steady state is the whole chain: most frames end in a pose.
+    const std::vector<PoseRecord> rows = ReadPoses(scratch.File("poses.csv"));
+    const long ok = std::count_if(rows.begin(), rows.end(), [](const PoseRecord& r) { return r.status == PoseStatus::kOk; });
+    EXPECT_GE(ok, static_cast<long>(rows.size()) * 2 / 3);
+    // The counter sees the warm-up (so the zeros below are not vacuous).
+    EXPECT_GT(frames[0][1], 0);
+    long long decoder = 0;
+    for (size_t i = kWarmupFrames; i < frames.size(); ++i) {
+      EXPECT_EQ(frames[i][1], 0) << "heap allocations in steady-state frame " << frames[i][0];
+      decoder += frames[i][2];
+    }
+    EXPECT_GT(decoder, 0) << "the JPEG decoder's allocations are counted apart";
+    std::printf("--threads %d: JPEG decoder %.1f heap allocations per steady-state frame\n", threads,
+                static_cast<double>(decoder) / static_cast<double>(frames.size() - kWarmupFrames));
+  }
 }
 
 }  // namespace

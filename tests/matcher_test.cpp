@@ -1,4 +1,4 @@
-// Tests of the air-ground matcher (runtime/features, runtime/matcher,
+// Tests of the air-ground matcher (common/features, runtime/matcher,
 // runtime/verification, builder/view_simulation, tools/match_pair):
 // real photographs with known geometry (Strecha Herz-Jesus-P8 facade, Oxford
 // boat and bark), a synthetic oblique view of a real facade, a synthetic
@@ -23,44 +23,11 @@
 #include <opencv2/imgproc.hpp>
 
 #include "builder/view_simulation.h"
-#include "runtime/features.h"
+#include "common/features/features.h"
 #include "runtime/matcher.h"
 #include "runtime/verification.h"
+#include "tests/support/alloc_counter.h"
 #include "tools/match_pair.h"
-
-// ---- heap allocation counter: this binary replaces the global operator new
-// (malloc-based, so free in operator delete matches; GCC cannot see that).
-// Not under AddressSanitizer, which owns operator new/delete itself and
-// reports the mix as alloc-dealloc-mismatch: the count test is skipped there.
-#if defined(__SANITIZE_ADDRESS__)
-#define MAVLOC_COUNT_ALLOCATIONS 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-#define MAVLOC_COUNT_ALLOCATIONS 0
-#endif
-#endif
-#ifndef MAVLOC_COUNT_ALLOCATIONS
-#define MAVLOC_COUNT_ALLOCATIONS 1
-#endif
-
-namespace {
-std::atomic<bool> g_count_allocations{false};
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-#if MAVLOC_COUNT_ALLOCATIONS
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-void* operator new(std::size_t size) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) { return operator new(size); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-#endif
 
 namespace mavloc {
 namespace {
@@ -706,7 +673,7 @@ TEST(Matcher, DeadlineAndBadInput) {
 // ---- no heap allocation in steady state ----------------------------------------
 
 TEST(Matcher, NoHeapAllocationPerCall) {
-  if (!MAVLOC_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting is off under AddressSanitizer";
+  if (!alloc_counter::Available()) GTEST_SKIP() << "allocation counting is off (AddressSanitizer owns malloc)";
   std::mt19937_64 rng(TestSeed());
   const int nq = 1000, ndb = 4000, cutouts = 8;
   std::vector<uint8_t> q = RandomDescriptors(nq, 64, &rng), db = RandomDescriptors(ndb * cutouts, 64, &rng);
@@ -735,12 +702,10 @@ TEST(Matcher, NoHeapAllocationPerCall) {
   // Warm-up, then count.
   matcher.Match(q.data(), nq, 64, spans.data(), cutouts, out.data(), 8192);
   verifier.Verify(pm.data(), static_cast<int>(pm.size()), keep.data());
-  g_allocations = 0;
-  g_count_allocations = true;
+  alloc_counter::Start();
   const MatchReport rep = matcher.Match(q.data(), nq, 64, spans.data(), cutouts, out.data(), 8192);
   const VerifyReport vrep = verifier.Verify(pm.data(), static_cast<int>(pm.size()), keep.data());
-  g_count_allocations = false;
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(alloc_counter::Stop(), 0);
   EXPECT_EQ(rep.status, MatchStatus::kOk);
   EXPECT_GT(rep.matches, 100);
   EXPECT_EQ(vrep.status, VerifyStatus::kOk);
@@ -846,107 +811,6 @@ TEST(Features, BudgetAndOptionsChecked) {
   fo.max_keypoints = 0;
   EXPECT_FALSE(fo.Check().empty());
   EXPECT_THROW(FeatureExtractor{fo}, std::invalid_argument);
-}
-
-// Upright ORB steered through a known homography: every keypoint of the
-// rotated view carries the direction of the reference x axis (the rotation
-// angle), and the descriptors then match the reference's upright ones; a
-// view without a homography gets angle 0.
-TEST(Features, UprightDescriptorsFollowTheReferenceAxis) {
-  const uint64_t seed = TestSeed();
-  SCOPED_TRACE("seed " + std::to_string(seed) + " (replay with MAVLOC_TEST_SEED)");
-  std::mt19937_64 rng(seed);
-  const cv::Mat reference = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
-  ASSERT_FALSE(reference.empty());
-  FeatureOptions fo = DefaultTileFeatureOptions();
-  fo.max_keypoints = 800;
-  FeatureExtractor fx(fo);
-  std::vector<cv::KeyPoint> kr, kv;
-  cv::Mat dr, dv;
-  fx.Detect(reference, cv::Mat(), &kr, &dr);
-  ASSERT_GT(kr.size(), 200u);
-  for (const cv::KeyPoint& k : kr) ASSERT_EQ(k.angle, 0.0f);
-  for (int round = 0; round < 3; ++round) {
-    const double angle_deg = std::uniform_real_distribution<double>(-60, 60)(rng);
-    const cv::Mat a = cv::getRotationMatrix2D(cv::Point2f(reference.cols * 0.5f, reference.rows * 0.5f), angle_deg, 1.0);
-    cv::Matx33d view_from_reference = cv::Matx33d::eye();
-    for (int r = 0; r < 2; ++r)
-      for (int c = 0; c < 3; ++c) view_from_reference(r, c) = a.at<double>(r, c);
-    cv::Mat view;
-    cv::warpAffine(reference, view, a, reference.size());
-    cv::Mat mask(view.size(), CV_8U, cv::Scalar(0));
-    cv::warpAffine(cv::Mat(reference.size(), CV_8U, cv::Scalar(255)), mask, a, reference.size());
-    cv::erode(mask, mask, cv::Mat(), cv::Point(-1, -1), 20);
-    fx.Detect(view, mask, &kv, &dv, &view_from_reference);
-    ASSERT_GT(kv.size(), 200u);
-    // The image x axis turned by the rotation, as an OpenCV keypoint angle
-    // (degrees, clockwise on screen since y points down, in [0, 360)).
-    double expected = std::atan2(view_from_reference(1, 0), view_from_reference(0, 0)) * 180.0 / CV_PI;
-    if (expected < 0) expected += 360;
-    for (const cv::KeyPoint& k : kv) {
-      const double diff = std::abs(std::remainder(k.angle - expected, 360.0));
-      ASSERT_LT(diff, 1e-3) << "keypoint angle " << k.angle << " vs " << expected;
-    }
-    cv::BFMatcher bf(cv::NORM_HAMMING, true);
-    std::vector<cv::DMatch> m;
-    bf.match(dv, dr, m);
-    int correct = 0;
-    for (const cv::DMatch& d : m) {
-      const cv::Point2f p = kr[static_cast<size_t>(d.trainIdx)].pt;
-      const cv::Vec3d q = view_from_reference * cv::Vec3d(p.x, p.y, 1);
-      correct += std::hypot(q[0] - kv[static_cast<size_t>(d.queryIdx)].pt.x, q[1] - kv[static_cast<size_t>(d.queryIdx)].pt.y) < 3 ? 1 : 0;
-    }
-    std::printf("rotation %.1f deg: %zu mutual matches, %d correct\n", angle_deg, m.size(), correct);
-    EXPECT_GT(correct, 100);
-    EXPECT_GT(correct, static_cast<int>(m.size()) / 2);
-  }
-  fo.type = FeatureType::kAkaze;
-  EXPECT_FALSE(fo.Check().empty());  // upright is an ORB option
-  fo = DefaultTileFeatureOptions();
-  fo.contrast_clip = -1;
-  EXPECT_FALSE(fo.Check().empty());
-}
-
-// A change of light as a smooth gain and offset over the image (a shadow
-// edge softened, the sun on one side): with local contrast normalisation the
-// same points are found and described alike, many more than without it.
-TEST(Features, LocalNormalisationUndoesASmoothChangeOfLight) {
-  const cv::Mat reference = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
-  ASSERT_FALSE(reference.empty());
-  cv::Mat relit(reference.size(), CV_8U);
-  for (int y = 0; y < reference.rows; ++y)
-    for (int x = 0; x < reference.cols; ++x) {
-      const double u = static_cast<double>(x) / reference.cols, v = static_cast<double>(y) / reference.rows;
-      const double gain = 0.35 + 0.65 * u;        // dark on the left
-      const double offset = 60.0 * v * (1.0 - u);  // hazy at the bottom left
-      relit.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(gain * reference.at<uint8_t>(y, x) + offset);
-    }
-  auto count_correct = [&](const FeatureOptions& fo) {
-    FeatureExtractor fx(fo);
-    std::vector<cv::KeyPoint> ka, kb;
-    cv::Mat da, db;
-    fx.Detect(reference, cv::Mat(), &ka, &da);
-    fx.Detect(relit, cv::Mat(), &kb, &db);
-    cv::BFMatcher bf(cv::NORM_HAMMING, true);
-    std::vector<cv::DMatch> m;
-    if (!da.empty() && !db.empty()) bf.match(db, da, m);
-    int correct = 0;
-    for (const cv::DMatch& d : m)
-      correct += cv::norm(kb[static_cast<size_t>(d.queryIdx)].pt - ka[static_cast<size_t>(d.trainIdx)].pt) < 2 ? 1 : 0;
-    return correct;
-  };
-  FeatureOptions base;
-  base.max_keypoints = 800;
-  base.upright = true;
-  FeatureOptions normalised = base;
-  normalised.local_norm_sigma_px = 8;
-  const int without = count_correct(base), with = count_correct(normalised);
-  std::printf("relit pair: %d correct matches without local normalisation, %d with\n", without, with);
-  // Measured: 509 without, 668 with (of 800 keypoints).
-  EXPECT_GT(with, 550);
-  EXPECT_GT(static_cast<double>(with), 1.2 * without);
-  normalised.local_norm_floor = 0;
-  EXPECT_FALSE(normalised.Check().empty());
 }
 
 // ---- the program ----------------------------------------------------------------

@@ -21,51 +21,11 @@
 #include "common/random.h"
 #include "common/ransac.h"
 #include "common/rotation.h"
+#include "tests/support/alloc_counter.h"
 
-// Counts every heap allocation, to check the steady-state promise. On glibc
-// malloc itself is interposed (it also sees Eigen's aligned_malloc, which
-// bypasses operator new); elsewhere the global operator new is replaced.
 namespace {
-std::atomic<long> g_allocations{0};
 int* volatile g_sink = nullptr;
 }
-#if defined(__GLIBC__)
-extern "C" void* __libc_malloc(std::size_t);
-extern "C" void* __libc_calloc(std::size_t, std::size_t);
-extern "C" void* __libc_realloc(void*, std::size_t);
-extern "C" void* malloc(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(size);
-}
-extern "C" void* calloc(std::size_t count, std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_calloc(count, size);
-}
-extern "C" void* realloc(void* p, std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_realloc(p, size);
-}
-#else
-// GCC flags malloc/free inside replaced operators as mismatched once they
-// are inlined into their callers; the pairing here is deliberate.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-#endif
-void* operator new(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size ? size : 1)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size ? size : 1)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-#endif
 
 namespace mavloc {
 namespace {
@@ -559,23 +519,25 @@ TEST(AbsolutePose, NoHeapAllocationPerCall) {
   o.ransac.progressive_sampling = true;
   const MonteCarloCovarianceOptions mo;
   const SteadyTime far = FarDeadline();
-  const long before = g_allocations.load();
+  if (!alloc_counter::Available()) GTEST_SKIP() << "allocation counting is off (AddressSanitizer owns malloc)";
+  alloc_counter::Start();
   const AbsolutePoseResult a = est.Estimate(s.x.data(), s.X.data(), 500, s.score.data(), o, far, rng, mask.data());
   const EnuYawCovariance ca = est.MonteCarloCovariance(mo, far, rng);
   o.minimal_solver = MinimalSolver::kEPnP4;
   const AbsolutePoseResult b = est.Estimate(p.x.data(), p.X.data(), 200, nullptr, o, far, rng, mask.data());
-  const long after = g_allocations.load();
+  const long long allocations = alloc_counter::Stop();
   // The counter itself works (so the zero below is not vacuous).
+  alloc_counter::Start();
   {
     std::vector<int>* probe = new std::vector<int>(1000);
     g_sink = probe->data();
     delete probe;
   }
-  EXPECT_GT(g_allocations.load(), after);
+  EXPECT_GT(alloc_counter::Stop(), 0);
   EXPECT_TRUE(a.success);
   EXPECT_TRUE(ca.valid);
   EXPECT_TRUE(b.success);
-  EXPECT_EQ(after - before, 0) << "heap allocations during Estimate/MonteCarloCovariance";
+  EXPECT_EQ(allocations, 0) << "heap allocations during Estimate/MonteCarloCovariance";
 }
 
 // The whole robust pipeline under 50% outliers and 1 px noise: coverage of

@@ -8,6 +8,8 @@
 // descriptors tied to 3D points on the facade, and drone frames that see
 // the same points (projected, with noise, a few flipped descriptor bits and
 // outliers).
+#include <sys/stat.h>
+
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -35,10 +37,8 @@
 #include "runtime/pipeline.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
+#include "tests/support/alloc_counter.h"
 #include "tests/test_util.h"
-
-// The counting allocator of this test binary (replaces global operator new).
-#include "common/counting_allocator.h"
 
 namespace mavloc {
 namespace {
@@ -479,11 +479,79 @@ TEST(RuntimeFrameSource, CameraYamlOfAnotherSizeGivesBadFrameRowsWithAClearMessa
   FrontEnd front(*source.camera(), profile, FeatureOptions{});
   Frame f;
   PreparedFrame prepared(profile.max_keypoints);
-  ASSERT_EQ(source.Next(&f), FrameRead::kFrame);
-  front.Prepare(FrameRead::kFrame, f, &prepared);
+  // The source reads the size from the header and refuses the frame before decoding it.
+  const FrameRead read = source.Next(&f);
+  ASSERT_EQ(read, FrameRead::kBadFrame);
+  front.Prepare(read, f, &prepared);
   EXPECT_TRUE(prepared.bad);
   EXPECT_NE(prepared.message.find("320x240"), std::string::npos) << prepared.message;
   EXPECT_NE(prepared.message.find("640x360"), std::string::npos) << prepared.message;
+  EXPECT_NE(prepared.message.find("f0.png"), std::string::npos) << prepared.message;
+  // Without a source-side size (a frame handed over directly), the front end checks it.
+  Frame direct;
+  direct.gray = cv::Mat(240, 320, CV_8UC1, cv::Scalar(0));
+  front.Prepare(FrameRead::kFrame, direct, &prepared);
+  EXPECT_TRUE(prepared.bad);
+  EXPECT_NE(prepared.message.find("640x360"), std::string::npos) << prepared.message;
+}
+
+// Every way an image file can fail is a bad frame with its reason, never an
+// ok frame and never a wait: an empty file, a directory, a FIFO (nobody
+// writes to it), a JPEG cut in the middle with its end marker kept, one of
+// another size, bytes that are no image; a good colour JPEG decodes to the
+// gray of OpenCV's decoder within rounding.
+TEST(RuntimeFrameSource, DecodeFailuresAreBadFramesAndNeverBlock) {
+  namespace fs = std::filesystem;
+  ScratchDir dir("flight_decode");
+  fs::create_directories(dir.path() / "images");
+  WriteCameraYaml(dir.File("camera.yaml"), DroneCameraInfo());  // 640 x 360
+  cv::Mat colour(360, 640, CV_8UC3);
+  cv::randu(colour, cv::Scalar::all(0), cv::Scalar::all(255));
+  cv::GaussianBlur(colour, colour, cv::Size(5, 5), 1.5);
+  std::vector<uchar> jpg;
+  cv::imencode(".jpg", colour, jpg, {cv::IMWRITE_JPEG_QUALITY, 90});
+  const std::string good(reinterpret_cast<const char*>(jpg.data()), jpg.size());
+  WriteText(dir.File("images/good.jpg"), good);
+  WriteText(dir.File("images/empty.jpg"), "");
+  fs::create_directories(dir.path() / "images" / "dir.jpg");
+  ASSERT_EQ(mkfifo(dir.File("images/fifo.jpg").c_str(), 0600), 0);
+  // The first half and the end-of-image marker: the decoder meets EOI early (a warning).
+  WriteText(dir.File("images/cut.jpg"), good.substr(0, good.size() / 2) + good.substr(good.size() - 2));
+  std::vector<uchar> small;
+  cv::imencode(".jpg", cv::Mat(240, 320, CV_8UC1, cv::Scalar(9)), small);
+  WriteText(dir.File("images/small.jpg"), std::string(reinterpret_cast<const char*>(small.data()), small.size()));
+  WriteText(dir.File("images/text.jpg"), "this is not an image at all");
+  const char* names[] = {"good.jpg", "empty.jpg", "dir.jpg", "fifo.jpg", "cut.jpg", "small.jpg", "text.jpg"};
+  const char* needles[] = {"", "empty", "directory", "not a regular file", "corrupt JPEG", "320x240", "not a JPEG or PNG"};
+  std::vector<FrameRecord> frames;
+  for (int i = 0; i < 7; ++i) {
+    FrameRecord r;
+    r.frame_id = i;
+    r.t_s = i;
+    r.image = names[i];
+    frames.push_back(r);
+  }
+  WriteFrames(dir.File("frames.csv"), frames);
+  FlightFolderSource source(dir.path().string());
+  Frame f;
+  for (int i = 0; i < 7; ++i) {
+    const FrameRead r = source.Next(&f);
+    if (i == 0) {
+      ASSERT_EQ(r, FrameRead::kFrame) << f.message;
+      cv::Mat reference;
+      cv::cvtColor(cv::imdecode(jpg, cv::IMREAD_COLOR), reference, cv::COLOR_BGR2GRAY);
+      cv::Mat diff;
+      cv::absdiff(f.gray, reference, diff);
+      double worst;
+      cv::minMaxLoc(diff, nullptr, &worst);
+      EXPECT_LE(worst, 3.0) << "TurboJPEG's luma against OpenCV's BGR -> gray";
+      continue;
+    }
+    EXPECT_EQ(r, FrameRead::kBadFrame) << names[i];
+    EXPECT_NE(f.message.find(needles[i]), std::string::npos) << names[i] << ": " << f.message;
+    EXPECT_NE(f.message.find(names[i]), std::string::npos) << f.message;
+  }
+  EXPECT_EQ(source.Next(&f), FrameRead::kEnd);
 }
 
 TEST(RuntimeFrameSource, AbsentDevicesAndFilesAreRefusedClearly) {
@@ -625,10 +693,10 @@ TEST(RuntimeLocalizer, ZeroAllocationsFromMatchingToOutputInSteadyState) {
   }
   EXPECT_GE(ok_warm, kFrames * 9 / 10) << "the steady state must exercise pose, covariance and output";
   // The counter itself works (else zero would prove nothing).
-  counting_allocator::Start();
+  alloc_counter::Start();
   { std::vector<int> probe(100); probe[0] = 1; }
-  ASSERT_EQ(counting_allocator::Stop(), 1);
-  counting_allocator::Start();
+  ASSERT_GE(alloc_counter::Stop(), 1);
+  alloc_counter::Start();
   int ok = 0;
   for (int pass = 0; pass < 3; ++pass)
     for (int i = 0; i < kFrames; ++i) {
@@ -636,7 +704,7 @@ TEST(RuntimeLocalizer, ZeroAllocationsFromMatchingToOutputInSteadyState) {
       sink.Write(record);
       ok += record.status == PoseStatus::kOk;
     }
-  const long long steady_allocations = counting_allocator::Stop();
+  const long long steady_allocations = alloc_counter::Stop();
   EXPECT_EQ(steady_allocations, 0) << "heap allocations in " << 3 * kFrames << " steady-state frames";
   EXPECT_GE(ok, 3 * kFrames * 9 / 10);
   sink.Close();

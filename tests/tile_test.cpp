@@ -475,7 +475,8 @@ TEST(TileRefusal, OtherSchemaOrFormatVersionNamesBothVersions) {
   WriteTile(dir.File("good.mavdb"), RandomContent(3));
   const std::string bytes = ReadBytes(dir.File("good.mavdb"));
   const std::string f = dir.File("v.mavdb");
-  for (uint32_t version : {kTileSchemaVersion + 1, uint32_t{0}, uint32_t{1000}}) {
+  // The previous version (tiles of another descriptor pattern) among them.
+  for (uint32_t version : {kTileSchemaVersion - 1, kTileSchemaVersion + 1, uint32_t{0}, uint32_t{1000}}) {
     std::string b = bytes;
     TileHeader h;
     std::memcpy(&h, b.data(), sizeof h);
@@ -486,6 +487,7 @@ TEST(TileRefusal, OtherSchemaOrFormatVersionNamesBothVersions) {
     const std::string why = ExpectRefused(f);
     EXPECT_NE(why.find("schema version " + std::to_string(version)), std::string::npos) << why;
     EXPECT_NE(why.find("reads schema version " + std::to_string(kTileSchemaVersion)), std::string::npos) << why;
+    EXPECT_NE(why.find(f), std::string::npos) << why;
   }
   std::string b = bytes;
   TileHeader h;

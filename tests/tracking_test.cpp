@@ -18,47 +18,13 @@
 #include "common/random.h"
 #include "common/rotation.h"
 #include "common/geodesy.h"
-#include "runtime/features.h"
+#include "common/features/features.h"
 #include "runtime/localizer.h"
 #include "runtime/odometry.h"
 #include "runtime/relative_pose.h"
 #include "runtime/tracker.h"
+#include "tests/support/alloc_counter.h"
 #include "tests/test_util.h"
-
-// Counts heap allocations (glibc: malloc itself, which also sees Eigen's
-// aligned allocations). Not under AddressSanitizer, which owns malloc.
-namespace {
-std::atomic<long> g_allocations{0};
-}
-#if defined(__SANITIZE_ADDRESS__)
-#define MAVLOC_COUNT_ALLOCATIONS 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-#define MAVLOC_COUNT_ALLOCATIONS 0
-#endif
-#endif
-#ifndef MAVLOC_COUNT_ALLOCATIONS
-#if defined(__GLIBC__)
-#define MAVLOC_COUNT_ALLOCATIONS 1
-extern "C" void* __libc_malloc(std::size_t);
-extern "C" void* __libc_calloc(std::size_t, std::size_t);
-extern "C" void* __libc_realloc(void*, std::size_t);
-extern "C" void* malloc(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(size);
-}
-extern "C" void* calloc(std::size_t count, std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_calloc(count, size);
-}
-extern "C" void* realloc(void* p, std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_realloc(p, size);
-}
-#else
-#define MAVLOC_COUNT_ALLOCATIONS 0
-#endif
-#endif
 
 namespace mavloc {
 namespace {
@@ -470,7 +436,7 @@ TEST(RelativePose, BadInputIsRefused) {
 }
 
 TEST(RelativePose, NoHeapAllocationAfterConstruction) {
-  if (!MAVLOC_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting needs glibc without a sanitizer";
+  if (!alloc_counter::Available()) GTEST_SKIP() << "allocation counting is off (AddressSanitizer owns malloc)";
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);
   uint64_t rng = seed;
@@ -482,13 +448,13 @@ TEST(RelativePose, NoHeapAllocationAfterConstruction) {
   for (int k = 0; k < 3; ++k) scenes.push_back(MakeScene(rng, 250, 0.5, 0.3, 500));
   scenes.push_back(MakeScene(rng, 250, 0.5, 0.2, 500, false, true));
   est.Estimate(scenes[0].x1.data(), scenes[0].x2.data(), 250, o, SteadyTime::max(), rng, mask.data());
-  const long before = g_allocations.load();
+  alloc_counter::Start();
   int ok = 0;
   for (const Scene& s : scenes) {
     const RelativePoseResult r = est.Estimate(s.x1.data(), s.x2.data(), 250, o, SteadyTime::max(), rng, mask.data());
     ok += r.status == RelativePoseStatus::kOk || r.status == RelativePoseStatus::kNoParallax;
   }
-  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_EQ(alloc_counter::Stop(), 0);
   EXPECT_EQ(ok, 4);
 }
 
@@ -1430,7 +1396,7 @@ TEST(Tracker, InitialisesTheScaleFromTwoFixes) {
 }
 
 TEST(Tracker, NoHeapAllocation) {
-  if (!MAVLOC_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting needs glibc without a sanitizer";
+  if (!alloc_counter::Available()) GTEST_SKIP() << "allocation counting is off (AddressSanitizer owns malloc)";
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);
   uint64_t rng = seed;
@@ -1442,7 +1408,7 @@ TEST(Tracker, NoHeapAllocation) {
   for (size_t k = 1; k < f.t.size(); ++k) vos[k] = NoisyVo(rng, f.truth[k - 1], f.truth[k], o);
   for (size_t k = 0; k < f.t.size(); ++k) fixes[k] = NoisyFix(rng, f.truth[k], &covs[k]);
   Tracker tr(o, BodyFromCamDefault());
-  const long before = g_allocations.load();
+  alloc_counter::Start();
   for (size_t k = 0; k < f.t.size(); ++k) {
     tr.Predict(f.t[k], vos[k]);
     if (k % 5 == 0) tr.UpdateFix(fixes[k], covs[k]);
@@ -1450,7 +1416,7 @@ TEST(Tracker, NoHeapAllocation) {
     (void)tr.world_from_cam();
     (void)tr.EnuYawCovariance();
   }
-  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_EQ(alloc_counter::Stop(), 0);
   EXPECT_TRUE(tr.tracking());
 }
 
@@ -1527,13 +1493,14 @@ TEST(FrameOdometry, MotionAndConsistentStepLengthsWithoutAllocation) {
   FrameOdometry vo(1500, K, o);
   FeatureSet fs(1500);
   std::vector<double> step_lengths;
-  long allocations = 0;
+  long long allocations = 0;
   for (int k = 0; k < 12; ++k) {
     FillFeatures(rng, world, CameraAt(k), K, &fs);
     ASSERT_GT(fs.size(), 100) << k;
-    const long before = g_allocations.load();
+    alloc_counter::Start();
     const VoIncrement inc = vo.Process(fs, 0.5 * k, SteadyTime::max(), rng);
-    if (k >= 2) allocations += g_allocations.load() - before;
+    const long long step_allocations = alloc_counter::Stop();
+    if (k >= 2) allocations += step_allocations;
     if (k == 0) {
       EXPECT_FALSE(inc.rotation_valid);
       continue;
@@ -1551,7 +1518,7 @@ TEST(FrameOdometry, MotionAndConsistentStepLengthsWithoutAllocation) {
   }
   // One VO unit along the whole chain although the speed changes (three-view ratios).
   for (double l : step_lengths) EXPECT_NEAR(l / step_lengths.front(), 1.0, 0.10);
-  if (MAVLOC_COUNT_ALLOCATIONS) {
+  if (alloc_counter::Available()) {
     EXPECT_EQ(allocations, 0);
   }
 }

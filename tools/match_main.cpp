@@ -27,7 +27,6 @@ constexpr const char* kUsage =
     "  margin 1 - d1/d2, higher is better); --draw puts A above B with verified matches\n"
     "  in green and rejected raw matches in red.\n"
     "  options:\n"
-    "    --features orb|akaze   descriptor (default orb)\n"
     "    --contrast-clip X      CLAHE clip limit before detection, 0 off (default 40, as tiles)\n"
     "    --presmooth SIGMA      Gaussian blur before detection, px, 0 off (default 1)\n"
     "    --no-upright           ORB oriented by the intensity centroid (default: upright,\n"
@@ -131,10 +130,7 @@ int main(int argc, char** argv) {
       };
       if (arg == "--out") out_path = value();
       else if (arg == "--draw") draw_path = value();
-      else if (arg == "--features") {
-        const std::string v = value();
-        if (!mavloc::ParseFeatureType(v, &options.features.type)) throw UsageError{"unknown feature type '" + v + "'"};
-      } else if (arg == "--contrast-clip") options.features.contrast_clip = static_cast<float>(ParseNumber(arg, value()));
+      else if (arg == "--contrast-clip") options.features.contrast_clip = static_cast<float>(ParseNumber(arg, value()));
       else if (arg == "--presmooth") options.features.presmooth_sigma_px = static_cast<float>(ParseNumber(arg, value()));
       else if (arg == "--no-upright") options.features.upright = false;
       else if (arg == "--local-norm") options.features.local_norm_sigma_px = static_cast<float>(ParseNumber(arg, value()));
@@ -159,8 +155,6 @@ int main(int argc, char** argv) {
     if (positional.size() != 2) throw UsageError{"need exactly two images"};
     if (out_path.empty()) throw UsageError{"--out is required"};
     if (max_side_px < 0) throw UsageError{"--max-side must be >= 0"};
-    // Upright steering is an ORB option; AKAZE keeps its own orientation.
-    if (options.features.type != mavloc::FeatureType::kOrb) options.features.upright = false;
     for (const std::string& why : {options.features.Check(), options.views.Check(), options.matcher.Check(),
                                    options.verification.Check()})
       if (!why.empty()) throw UsageError{why};

@@ -16,7 +16,7 @@ PairMatchResult MatchImagePair(const cv::Mat& a, const cv::Mat& b, const PairMat
   PairMatchResult result;
 
   double t0 = ThreadCpuMs();
-  FeatureExtractor extractor(options.features);
+  FeatureExtractor extractor(options.features, a.cols, a.rows);
   FeatureSet query(options.features.max_keypoints);
   extractor.Extract(a, cv::Mat(), &query);
   result.query_features = query.size();

@@ -9,7 +9,7 @@
 #include <opencv2/core.hpp>
 
 #include "builder/view_simulation.h"
-#include "runtime/features.h"
+#include "common/features/features.h"
 #include "runtime/matcher.h"
 #include "runtime/verification.h"
 

@@ -13,7 +13,7 @@ PACKAGES=(
   build-essential cmake pkg-config
   libopencv-dev libeigen3-dev libopenimageio-dev libopenexr-dev libembree-dev
   libflatbuffers-dev flatbuffers-compiler libgeographiclib-dev
-  openimageio-tools libproj-dev proj-bin proj-data libv4l-dev libgtest-dev libbenchmark-dev
+  openimageio-tools libproj-dev proj-bin proj-data libv4l-dev libturbojpeg0-dev libpng-dev libgtest-dev libbenchmark-dev
 )
 if [ "$BENCH_PEERS" = 1 ]; then PACKAGES+=(libopengv-dev colmap); fi
 

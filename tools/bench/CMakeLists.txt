@@ -5,7 +5,7 @@
 # a printed message.
 file(GLOB MAVLOC_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 add_executable(mavloc-bench ${MAVLOC_BENCH_SOURCES})
-target_link_libraries(mavloc-bench PRIVATE mavloc_tools mavloc_runtime mavloc_common ${OpenCV_LIBS} Threads::Threads)
+target_link_libraries(mavloc-bench PRIVATE mavloc_tools mavloc_runtime mavloc_common mavloc_alloc_counter ${OpenCV_LIBS} Threads::Threads)
 find_package(opengv CONFIG QUIET)
 if(TARGET opengv)
   message(STATUS "mavloc-bench: OpenGV found, its absolute-pose RANSAC rows are built")

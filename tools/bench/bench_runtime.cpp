@@ -8,8 +8,8 @@
 //    (same profile, same budget), with 1 and 2 threads alternated run by
 //    run: per-stage median and p99 from its TimingCounters, throughput in
 //    frames/s, statuses; resident memory (VmHWM) after these runs.
-//  - heap allocations per frame in steady state, counted with this binary's
-//    global operator new: capture (FrameSource::Next), front end
+//  - heap allocations per frame in steady state, counted with the
+//    allocation counter (tests/support/alloc_counter.h): capture (FrameSource::Next), front end
 //    (FrontEnd::Prepare: undistort + features) and solver
 //    (Localizer::Solve: candidates to output, DESIGN.md's zero-allocation
 //    set), after a warm-up pass over the same prepared frames.

@@ -13,8 +13,7 @@
 
 #include "common/error.h"
 
-// The counting allocator of this benchmark binary (replaces global operator new).
-#include "common/counting_allocator.h"
+#include "tests/support/alloc_counter.h"
 
 namespace mavloc::bench {
 
@@ -101,9 +100,9 @@ void Publish(const std::string& out_dir, const std::string& name, const std::str
   if (!f) throw InputError(path, "cannot write the table");
 }
 
-void StartCountingAllocations() { counting_allocator::Start(); }
+void StartCountingAllocations() { alloc_counter::Start(); }
 
-long long StopCountingAllocations() { return counting_allocator::Stop(); }
+long long StopCountingAllocations() { return alloc_counter::Stop(); }
 
 ProcessMemory ReadProcessMemory() {
   ProcessMemory m;

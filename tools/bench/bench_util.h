@@ -49,7 +49,8 @@ double QuantileOf(std::vector<double> values, double q);
 // print only). Throws InputError if the file cannot be written.
 void Publish(const std::string& out_dir, const std::string& name, const std::string& text);
 
-// Counting of operator new calls while enabled (any thread).
+// Counting of heap allocations (malloc and its kin, any thread) while
+// enabled: tests/support/alloc_counter.h, the image codecs' apart.
 void StartCountingAllocations();
 long long StopCountingAllocations();  // returns the count since Start
 

@@ -1,4 +1,4 @@
-// Where camera frames come from: a flight folder of DATASET.md
+// Where camera frames come from: a flight folder of docs/dataset.md#dataset-layout
 // (frames.csv + images/), a video file (cv::VideoCapture), or a V4L2 camera
 // (libv4l2, memory-mapped streaming). Every source hands out 8-bit gray
 // frames with their metadata; a frame that cannot be read becomes a
@@ -58,8 +58,8 @@ class FrameSource {
   virtual bool live() const { return false; }
 };
 
-// DATASET.md flight folder: frames.csv (required) + images/ (JPEG or PNG) +
-// camera.yaml (optional here: --camera can replace it). Throws InputError at
+// docs/dataset.md flight folder: frames.csv (required) + images/ (JPEG or
+// PNG) + camera.yaml (optional here: --camera can replace it). Throws InputError at
 // construction if frames.csv or camera.yaml is malformed (the run refuses to
 // start). A missing, unreadable, empty, truncated or corrupt image, one of
 // another size than camera.yaml's (or, without it, the first frame's), and

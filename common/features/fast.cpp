@@ -10,14 +10,6 @@ const int kFastCircle[16][2] = {{0, -3}, {1, -3}, {2, -2}, {3, -1}, {3, 0},  {3,
 
 namespace {
 
-// Whether the 16-bit circular mask has a run of 9 set bits.
-inline bool HasRunOf9(uint32_t m) {
-  m |= m << 16;  // circular: bit j of `run` says bits j..j+8 are all set, j < 16 covers every start
-  uint32_t run = m;
-  for (int i = 1; i < 9; ++i) run &= m >> i;
-  return (run & 0xFFFF) != 0;
-}
-
 // The largest t such that 9 contiguous differences all exceed t (d: 16
 // signed differences, negated for dark corners), or 0: the best over the
 // 16 starts of the minimum of 9 in a row, by doubling (pairs, fours,
@@ -34,24 +26,56 @@ inline int BestArc(const int* d) {
   return best;
 }
 
-// The full test of a pixel that passed the compass test: the score, or 0.
+// The score of a pixel, or 0: with d the 16 differences to the centre, a
+// bright corner at t has a run of 9 with all d > t, a dark one all d < -t,
+// so the largest such t is one below the better of BestArc(d), BestArc(-d).
 inline int FullScore(const uint8_t* p, const int* offsets, int threshold) {
   const int c = p[0];
-  int d[16];
-  uint32_t bright_mask = 0, dark_mask = 0;
+  int d[16], n[16];
   for (int i = 0; i < 16; ++i) {
     d[i] = p[offsets[i]] - c;
-    bright_mask |= static_cast<uint32_t>(d[i] > threshold) << i;
-    dark_mask |= static_cast<uint32_t>(d[i] < -threshold) << i;
+    n[i] = -d[i];
   }
-  int score = 0;
-  if (HasRunOf9(bright_mask)) score = BestArc(d);
-  if (HasRunOf9(dark_mask)) {
-    for (int& v : d) v = -v;
-    score = std::max(score, BestArc(d));
+  const int best = std::max(BestArc(d), BestArc(n));
+  return best > threshold ? std::min(best - 1, 255) : 0;
+}
+
+// FullScore of kLanes pixels at once (lane by lane in the innermost loops,
+// which vectorise): xs the pixels' columns in `row`.
+constexpr int kLanes = 8;
+void ScoreLanes(const uint8_t* row, const int* xs, const int* offsets, int threshold, int* scores) {
+  int16_t d[24][kLanes], n[24][kLanes];
+  for (int l = 0; l < kLanes; ++l) {
+    const uint8_t* p = row + xs[l];
+    for (int i = 0; i < 16; ++i) {
+      d[i][l] = static_cast<int16_t>(p[offsets[i]] - p[0]);
+      n[i][l] = static_cast<int16_t>(-d[i][l]);
+    }
   }
-  // The largest threshold still passing is one below the weakest difference of the best arc.
-  return score > threshold ? std::min(score - 1, 255) : 0;
+  for (int i = 16; i < 24; ++i)
+    for (int l = 0; l < kLanes; ++l) {
+      d[i][l] = d[i - 16][l];
+      n[i][l] = n[i - 16][l];
+    }
+  auto best_arc = [](int16_t (*v)[kLanes], int16_t* best) {
+    int16_t m2[23][kLanes], m4[21][kLanes], m8[17][kLanes];
+    for (int i = 0; i < 23; ++i)
+      for (int l = 0; l < kLanes; ++l) m2[i][l] = std::min(v[i][l], v[i + 1][l]);
+    for (int i = 0; i < 21; ++i)
+      for (int l = 0; l < kLanes; ++l) m4[i][l] = std::min(m2[i][l], m2[i + 2][l]);
+    for (int i = 0; i < 17; ++i)
+      for (int l = 0; l < kLanes; ++l) m8[i][l] = std::min(m4[i][l], m4[i + 4][l]);
+    for (int l = 0; l < kLanes; ++l) best[l] = 0;
+    for (int i = 0; i < 16; ++i)
+      for (int l = 0; l < kLanes; ++l) best[l] = std::max(best[l], std::min(m8[i][l], v[i + 8][l]));
+  };
+  int16_t bd[kLanes], bn[kLanes];
+  best_arc(d, bd);
+  best_arc(n, bn);
+  for (int l = 0; l < kLanes; ++l) {
+    const int best = std::max(bd[l], bn[l]);
+    scores[l] = best > threshold ? std::min(best - 1, 255) : 0;
+  }
 }
 
 // Any 9 contiguous of the 16 include two of the four compass points: a
@@ -81,7 +105,8 @@ int FastScore(const cv::Mat& image, int x, int y, int threshold) {
 }
 
 FastDetector::FastDetector(int max_width, int max_height)
-    : scores_(max_height, max_width, CV_8UC1), bright_(static_cast<size_t>(max_width)), dark_(static_cast<size_t>(max_width)) {}
+    : scores_(max_height, max_width, CV_8UC1), bright_(static_cast<size_t>(max_width)),
+      dark_(static_cast<size_t>(max_width)), high_(static_cast<size_t>(max_width)), low_(static_cast<size_t>(max_width)) {}
 
 int FastDetector::Detect(const cv::Mat& image, int threshold, int border, std::vector<Corner>* out) {
   out->clear();
@@ -97,29 +122,50 @@ int FastDetector::Detect(const cv::Mat& image, int threshold, int border, std::v
   const int s0 = std::max(border - 1, 3);
   for (int y = s0 - 1; y < std::min(h - s0 + 1, h); ++y) std::fill_n(scores_.ptr<uint8_t>(y), w, uint8_t{0});
   if (bright_.size() < static_cast<size_t>(w)) {
-    bright_.resize(static_cast<size_t>(w));
-    dark_.resize(static_cast<size_t>(w));
+    for (std::vector<uint8_t>* v : {&bright_, &dark_, &high_, &low_}) v->resize(static_cast<size_t>(w));
   }
-  uint16_t* bright = bright_.data();
-  uint16_t* dark = dark_.data();
+  uint8_t* bright = bright_.data();
+  uint8_t* dark = dark_.data();
+  uint8_t* high = high_.data();
+  uint8_t* low = low_.data();
+  const int x0 = s0, x1 = w - s0;
   for (int y = s0; y < h - s0; ++y) {
     const uint8_t* row = image.ptr<uint8_t>(y);
     uint8_t* score = scores_.ptr<uint8_t>(y);
-    // The 16 comparisons of every pixel of the row as two bit masks, one
-    // circle position at a time over the whole row (vectorised), then the
-    // run-of-9 test on the masks; the score only for the corners.
-    std::fill(bright + s0, bright + w - s0, uint16_t{0});
-    std::fill(dark + s0, dark + w - s0, uint16_t{0});
+    // How many of the 16 circle pixels are brighter than c + t and how many
+    // darker than c - t, one circle position at a time over the whole row
+    // in 8-bit lanes (vectorised; the bounds saturate, so a bound at 255 or
+    // 0 counts nothing). A corner needs 9 on one side; only those pixels get
+    // the exact test and the score.
+    for (int x = x0; x < x1; ++x) {
+      const int c = row[x];
+      high[x] = static_cast<uint8_t>(std::min(c + threshold, 255));
+      low[x] = static_cast<uint8_t>(std::max(c - threshold, 0));
+      bright[x] = 0;
+      dark[x] = 0;
+    }
     for (int i = 0; i < 16; ++i) {
       const uint8_t* q = row + offsets[i];
-      for (int x = s0; x < w - s0; ++x) {
-        const int c = row[x], v = q[x];
-        bright[x] = static_cast<uint16_t>(bright[x] | ((v > c + threshold) << i));
-        dark[x] = static_cast<uint16_t>(dark[x] | ((v < c - threshold) << i));
+      for (int x = x0; x < x1; ++x) {
+        bright[x] = static_cast<uint8_t>(bright[x] + (q[x] > high[x]));
+        dark[x] = static_cast<uint8_t>(dark[x] + (q[x] < low[x]));
       }
     }
-    for (int x = s0; x < w - s0; ++x)
-      score[x] = (HasRunOf9(bright[x]) || HasRunOf9(dark[x])) ? static_cast<uint8_t>(FullScore(row + x, offsets, threshold)) : 0;
+    // The candidates' scores, kLanes at a time (the last batch padded by repeating its last pixel).
+    int xs[kLanes], lane_scores[kLanes], lanes = 0;
+    auto flush = [&]() {
+      for (int l = lanes; l < kLanes; ++l) xs[l] = xs[lanes - 1];
+      ScoreLanes(row, xs, offsets, threshold, lane_scores);
+      for (int l = 0; l < lanes; ++l) score[xs[l]] = static_cast<uint8_t>(lane_scores[l]);
+      lanes = 0;
+    };
+    for (int x = x0; x < x1; ++x) {
+      score[x] = 0;
+      if (bright[x] < 9 && dark[x] < 9) continue;
+      xs[lanes++] = x;
+      if (lanes == kLanes) flush();
+    }
+    if (lanes > 0) flush();
   }
   const size_t capacity = out->capacity();
   for (int y = border; y < h - border; ++y) {

@@ -39,7 +39,7 @@ class FastDetector {
 
  private:
   cv::Mat scores_;                     // CV_8UC1: FAST score or 0, the image's size
-  std::vector<uint16_t> bright_, dark_;  // one row's comparison masks
+  std::vector<uint8_t> bright_, dark_, high_, low_;  // one row's counts and bounds
 };
 
 }  // namespace mavloc

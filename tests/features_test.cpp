@@ -31,7 +31,7 @@ namespace {
 
 using testing::TestSeed;
 
-const std::string kOxford = std::string(MAVLOC_SHARED_DIR) + "/realdata/oxford/";
+const std::string kOxford = std::string(MAVLOC_TEST_DATA_DIR) + "/oxford/";
 
 // Noise with structure: blurred uniform noise plus random rectangles.
 cv::Mat RandomImage(std::mt19937_64& rng, int w, int h) {
@@ -362,21 +362,21 @@ std::vector<std::pair<int, int>> MutualMatches(const FeatureSet& a, const Featur
 }
 
 // The boat sequence (zoom and rotation, known homographies): keypoints of
-// img1 reappear in img2 / img3 where the homography puts them, and the
-// descriptors of img2 / img3 steered along img1's x axis through the
+// img1 reappear in img3 / img4 where the homography puts them, and the
+// descriptors of img3 / img4 steered along img1's x axis through the
 // homography match img1's upright ones at those places. Measured:
 // repeatability and correct mutual matches printed below.
 TEST(Features, RepeatableAndMatchingUnderKnownHomographies) {
-  const cv::Mat reference = cv::imread(kOxford + "boat/img1.pgm", cv::IMREAD_GRAYSCALE);
+  const cv::Mat reference = cv::imread(kOxford + "boat/img1.png", cv::IMREAD_GRAYSCALE);
   ASSERT_FALSE(reference.empty());
   FeatureOptions fo = DefaultTileFeatureOptions();
   fo.max_keypoints = 1000;
   FeatureExtractor fx(fo, reference.cols, reference.rows);
   FeatureSet ref(1000), view(1000);
   ASSERT_GT(fx.Extract(reference, cv::Mat(), &ref), 800);
-  for (int n : {2, 3}) {
+  for (int n : {3, 4}) {
     SCOPED_TRACE("img" + std::to_string(n));
-    const cv::Mat image = cv::imread(kOxford + "boat/img" + std::to_string(n) + ".pgm", cv::IMREAD_GRAYSCALE);
+    const cv::Mat image = cv::imread(kOxford + "boat/img" + std::to_string(n) + ".png", cv::IMREAD_GRAYSCALE);
     const cv::Matx33d h = ToMatx(ReadHomography(kOxford + "boat/H1to" + std::to_string(n) + "p"));
     ASSERT_GT(fx.Extract(image, cv::Mat(), &view, &h), 800);
     // Repeatability: reference keypoints that land inside the view and
@@ -422,7 +422,7 @@ TEST(Features, UprightDescriptorsFollowTheReferenceAxis) {
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);
   std::mt19937_64 rng(seed);
-  const cv::Mat reference = ReadHalfSizeGray(kOxford + "boat/img1.pgm");
+  const cv::Mat reference = ReadHalfSizeGray(kOxford + "boat/img1.png");
   ASSERT_FALSE(reference.empty());
   FeatureOptions fo = DefaultTileFeatureOptions();
   fo.max_keypoints = 800;
@@ -470,7 +470,7 @@ TEST(Features, UprightDescriptorsFollowTheReferenceAxis) {
 // edge softened, the sun on one side): with local contrast normalisation the
 // same points are found and described alike, many more than without it.
 TEST(Features, LocalNormalisationUndoesASmoothChangeOfLight) {
-  const cv::Mat reference = ReadHalfSizeGray(kOxford + "boat/img1.pgm");
+  const cv::Mat reference = ReadHalfSizeGray(kOxford + "boat/img1.png");
   ASSERT_FALSE(reference.empty());
   cv::Mat relit(reference.size(), CV_8U);
   for (int y = 0; y < reference.rows; ++y)

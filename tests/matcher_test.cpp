@@ -32,7 +32,7 @@
 namespace mavloc {
 namespace {
 
-const std::string kRealData = std::string(MAVLOC_SHARED_DIR) + "/realdata/";
+const std::string kRealData = std::string(MAVLOC_TEST_DATA_DIR) + "/";
 const std::string kHerz = kRealData + "strecha/Herz-Jesus-P8/";
 
 uint64_t TestSeed() {
@@ -47,9 +47,8 @@ struct TrueCamera {
   Eigen::Vector3d centre;
 };
 
-// Strecha camera file; K rescaled to an image downscaled by `scale`
-// (pixel centres: x' = s (x + 0.5) - 0.5).
-TrueCamera ReadStrechaCamera(const std::string& path, double scale) {
+// Strecha camera file (K, distortion, world_from_cam, centre, size).
+TrueCamera ReadStrechaCamera(const std::string& path) {
   std::ifstream in(path);
   if (!in) ADD_FAILURE() << "cannot read " << path;
   TrueCamera c;
@@ -58,9 +57,6 @@ TrueCamera ReadStrechaCamera(const std::string& path, double scale) {
   for (int i = 0; i < 3; ++i) in >> v;
   for (int i = 0; i < 9; ++i) { in >> v; c.world_from_cam(i / 3, i % 3) = v; }
   for (int i = 0; i < 3; ++i) in >> c.centre(i);
-  Eigen::Matrix3d s;
-  s << scale, 0, 0.5 * scale - 0.5, 0, scale, 0.5 * scale - 0.5, 0, 0, 1;
-  c.K = s * c.K;
   return c;
 }
 
@@ -216,8 +212,8 @@ struct HerzJesus {
       for (int i : {0, 1, 7}) {
         char name[16];
         std::snprintf(name, sizeof name, "%04d", i);
-        p->image[i] = ReadGray(kHerz + "images/" + name + ".jpg", 4);
-        p->camera[i] = ReadStrechaCamera(kHerz + "gt_dense_cameras/" + name + ".jpg.camera", 0.25);
+        p->image[i] = ReadGray(kHerz + "images/" + name + ".png");
+        p->camera[i] = ReadStrechaCamera(kHerz + "gt_dense_cameras/" + name + ".png.camera");
       }
       FitFacadePlane(p->camera[0], p->camera[1], p->image[0], p->image[1], &p->plane_n, &p->plane_d);
       return p;
@@ -353,9 +349,8 @@ class MatcherOxford : public ::testing::TestWithParam<OxfordCase> {};
 TEST_P(MatcherOxford, ManyCorrectMatches) {
   const OxfordCase c = GetParam();
   const std::string dir = kRealData + "oxford/" + c.sequence + "/";
-  const std::string ext = std::string(c.sequence) == "bark" ? ".ppm" : ".pgm";
-  const cv::Mat db = ReadGray(dir + "img1" + ext);
-  const cv::Mat query = ReadGray(dir + "img" + std::to_string(c.n) + ext);
+  const cv::Mat db = ReadGray(dir + "img1.png");
+  const cv::Mat query = ReadGray(dir + "img" + std::to_string(c.n) + ".png");
   const Eigen::Matrix3d a_from_b = ReadOxfordHomography(dir + "H1to" + std::to_string(c.n) + "p");
   const PairMatchResult r = MatchImagePair(query, db, RotationInvariantOptions());
   const int correct = CountCorrect(r.verified, a_from_b);
@@ -723,7 +718,7 @@ TEST(Matcher, DeterministicEndToEnd) {
     PairMatchOptions options;
   };
   const HerzJesus& hj = HerzJesus::Get();
-  const Case cases[] = {{ReadGray(kRealData + "oxford/boat/img3.pgm", 2), ReadGray(kRealData + "oxford/boat/img1.pgm", 2),
+  const Case cases[] = {{ReadGray(kRealData + "oxford/boat/img3.png", 2), ReadGray(kRealData + "oxford/boat/img1.png", 2),
                          RotationInvariantOptions()},
                         {SyntheticObliqueHerzJesus(), hj.image[7], PairMatchOptions{}}};
   for (const Case& c : cases) {
@@ -773,7 +768,7 @@ TEST(ViewSimulation, ViewsMapPixelsAsDeclared) {
 }
 
 TEST(ViewSimulation, KeypointsMapBackIntoTheCutoutAndHonourTheMask) {
-  const cv::Mat image = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
+  const cv::Mat image = ReadGray(kRealData + "oxford/boat/img1.png", 2);
   cv::Mat valid(image.size(), CV_8U, cv::Scalar(0));
   valid(cv::Rect(0, 0, image.cols / 2, image.rows)).setTo(255);
   ViewSimulationOptions vo;
@@ -799,7 +794,7 @@ TEST(ViewSimulation, KeypointsMapBackIntoTheCutoutAndHonourTheMask) {
 }
 
 TEST(Features, BudgetAndOptionsChecked) {
-  const cv::Mat image = ReadGray(kRealData + "oxford/boat/img1.pgm", 2);
+  const cv::Mat image = ReadGray(kRealData + "oxford/boat/img1.png", 2);
   FeatureOptions fo;
   fo.max_keypoints = 300;
   FeatureExtractor fx(fo);
@@ -819,7 +814,7 @@ TEST(MatchProgram, WritesCsvAndRefusesBadInput) {
   const std::string bin = std::string(MAVLOC_BIN_DIR) + "/mavloc-match";
   const std::string dir = ::testing::TempDir();
   const std::string out = dir + "/mavloc_match_test.csv";
-  const std::string a = kRealData + "oxford/boat/img3.pgm", b = kRealData + "oxford/boat/img1.pgm";
+  const std::string a = kRealData + "oxford/boat/img3.png", b = kRealData + "oxford/boat/img1.png";
   std::remove(out.c_str());
   // The boat pair is rotated: rotation-invariant features.
   int rc = std::system((bin + " " + a + " " + b + " --plain-features --out " + out + " 2>/dev/null").c_str());

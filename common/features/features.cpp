@@ -130,7 +130,8 @@ FeatureExtractor::FeatureExtractor(const FeatureOptions& options, int width, int
     per_level *= r;
   }
   level_budget_[static_cast<size_t>(levels - 1)] = std::max(options.max_keypoints - given, 0);
-  level_scale_.resize(static_cast<size_t>(levels));
+  level_scale_x_.resize(static_cast<size_t>(levels));
+  level_scale_y_.resize(static_cast<size_t>(levels));
   levels_.resize(static_cast<size_t>(levels));
   smoothed_.resize(static_cast<size_t>(levels));
   kept_.reserve(static_cast<size_t>(options.max_keypoints));
@@ -178,7 +179,11 @@ void FeatureExtractor::BuildPyramid(const cv::Mat& base) {
     else
       ResizeBilinear(levels_[k - 1], &levels_[k], &resize_columns_, &resize_rows_);
     descriptor_blur_.Apply(levels_[k], &smoothed_[k]);
-    level_scale_[k] = static_cast<float>(base.cols) / static_cast<float>(w);
+    // Each axis by its own ratio: the sizes are rounded apart (360 / 1.2^7
+    // rounds to 100, 640 / 1.2^7 to 179), and one factor for both would
+    // shift the coarse levels' keypoints by pixels.
+    level_scale_x_[k] = static_cast<float>(base.cols) / static_cast<float>(w);
+    level_scale_y_[k] = static_cast<float>(base.rows) / static_cast<float>(h);
   }
 }
 
@@ -218,11 +223,11 @@ void FeatureExtractor::Describe(const cv::Matx33d* image_from_reference, Feature
   for (size_t i = 0; i < kept_.size(); ++i) {
     const Corner& c = kept_[i];
     const int level = kept_level_[i];
-    const float s = level_scale_[static_cast<size_t>(level)];
+    const float sx = level_scale_x_[static_cast<size_t>(level)], sy = level_scale_y_[static_cast<size_t>(level)];
     Keypoint kp;
-    kp.x = (static_cast<float>(c.x) + 0.5f) * s - 0.5f;
-    kp.y = (static_cast<float>(c.y) + 0.5f) * s - 0.5f;
-    kp.size_px = (2 * kPatchRadius + 1) * s;  // the patch at this level
+    kp.x = (static_cast<float>(c.x) + 0.5f) * sx - 0.5f;
+    kp.y = (static_cast<float>(c.y) + 0.5f) * sy - 0.5f;
+    kp.size_px = (2 * kPatchRadius + 1) * 0.5f * (sx + sy);  // the patch at this level
     kp.response = c.response;
     kp.octave = static_cast<int16_t>(level);
     if (!options_.upright) {

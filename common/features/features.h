@@ -161,7 +161,7 @@ class FeatureExtractor {
   GaussianBlur descriptor_blur_;
   FastDetector fast_;
   std::vector<int> level_budget_;
-  std::vector<float> level_scale_;
+  std::vector<float> level_scale_x_, level_scale_y_;  // level-0 pixels per level pixel
   int reserved_width_ = 0, reserved_height_ = 0;
   cv::Mat gray_, clahe_out_, norm_out_, smooth_out_;
   std::vector<cv::Mat> levels_, smoothed_;  // the pyramid and its descriptor smoothing

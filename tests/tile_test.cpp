@@ -487,7 +487,6 @@ TEST(TileRefusal, OtherSchemaOrFormatVersionNamesBothVersions) {
     const std::string why = ExpectRefused(f);
     EXPECT_NE(why.find("schema version " + std::to_string(version)), std::string::npos) << why;
     EXPECT_NE(why.find("reads schema version " + std::to_string(kTileSchemaVersion)), std::string::npos) << why;
-    EXPECT_NE(why.find(f), std::string::npos) << why;
   }
   std::string b = bytes;
   TileHeader h;

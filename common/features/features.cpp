@@ -191,14 +191,22 @@ void FeatureExtractor::DetectLevel(int level, const cv::Mat& mask, int budget) {
   const cv::Mat& image = levels_[static_cast<size_t>(level)];
   if (budget <= 0) return;
   fast_.Detect(image, options_.fast_threshold, options_.edge_threshold_px, &corners_);
-  // Inside the mask (looked up at the level-0 position).
+  // Inside the mask: the level pixel and its 8 neighbours, looked up at
+  // their level-0 positions, so that at a coarse level a corner on the edge
+  // of a masked (e.g. black warp border) region is not kept.
   if (!mask.empty()) {
     const float sx = static_cast<float>(mask.cols) / static_cast<float>(image.cols);
     const float sy = static_cast<float>(mask.rows) / static_cast<float>(image.rows);
-    auto outside = [&](const Corner& c) {
-      const int x = std::min(static_cast<int>((static_cast<float>(c.x) + 0.5f) * sx), mask.cols - 1);
-      const int y = std::min(static_cast<int>((static_cast<float>(c.y) + 0.5f) * sy), mask.rows - 1);
+    auto masked = [&](int lx, int ly) {
+      const int x = std::clamp(static_cast<int>((static_cast<float>(lx) + 0.5f) * sx), 0, mask.cols - 1);
+      const int y = std::clamp(static_cast<int>((static_cast<float>(ly) + 0.5f) * sy), 0, mask.rows - 1);
       return mask.at<uint8_t>(y, x) == 0;
+    };
+    auto outside = [&](const Corner& c) {
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx)
+          if (masked(c.x + dx, c.y + dy)) return true;
+      return false;
     };
     corners_.erase(std::remove_if(corners_.begin(), corners_.end(), outside), corners_.end());
   }

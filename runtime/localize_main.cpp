@@ -11,6 +11,7 @@
 #include "common/tile_reader.h"
 #include "runtime/frame_source.h"
 #include "runtime/localizer.h"
+#include "runtime/mavlink/autopilot_link.h"
 #include "runtime/pipeline.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
@@ -18,18 +19,22 @@
 namespace {
 
 constexpr const char* kUsage =
-    "usage: mavloc-localize --db TILE.mavdb (--flight DIR | --video FILE | --v4l2 /dev/videoN)\n"
+    "usage: mavloc-localize --db TILE.mavdb (--flight DIR | --v4l2 /dev/videoN)\n"
     "                       --out poses.csv [--camera camera.yaml] [--profile FILE]\n"
     "                       [--deterministic] [--threads 1|2] [--budget-ms MS] [--seed N]\n"
     "                       [--max-frames N] [--verbose]\n"
+    "                       [--mavlink udp:HOST:PORT|serial:DEV:BAUD [--mavlink-out odometry|vision|gps]\n"
+    "                        [--mavlink-sysid N] [--mavlink-compid N]]\n"
     "  --flight DIR     flight folder of docs/dataset.md (frames.csv, images/, camera.yaml)\n"
-    "  --video FILE     a video file (needs --camera)\n"
     "  --v4l2 DEV       a V4L2 camera, memory-mapped streaming (needs --camera)\n"
     "  --camera FILE    camera.yaml; overrides the flight folder's\n"
     "  --profile FILE   runtime profile (firmware_cfg/profiles/default.yaml documents the default)\n"
     "  --deterministic  budget 0 (unlimited): identical output for a fixed seed whatever the timing\n"
     "  --threads, --budget-ms, --seed override the profile\n"
     "  --max-frames N   stop after N frames (live camera)\n"
+    "  --mavlink LINK   send every pose to the autopilot and take its GPS, attitude and rangefinder as the\n"
+    "                   frames' priors (docs/companion.md); --mavlink-out: ODOMETRY (default),\n"
+    "                   VISION_POSITION_ESTIMATE or GPS_INPUT; ids default to the autopilot's system, component 197\n"
     "exit status: 0 done, 1 output could not be written, 2 refused to start (bad arguments, tile, camera, profile)\n";
 
 int Refuse(const std::string& what) {
@@ -41,11 +46,12 @@ int Refuse(const std::string& what) {
 
 int main(int argc, char** argv) {
   using namespace mavloc;
-  std::string db, flight, video, v4l2, out, camera_path, profile_path;
+  std::string db, flight, v4l2, out, camera_path, profile_path;
   bool deterministic = false, verbose = false;
   int threads = -1;
   double budget_ms = -1;
   long long seed = -1, max_frames = 0;
+  mavlink::AutopilotLinkArgs mavlink_args;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -66,7 +72,6 @@ int main(int argc, char** argv) {
     };
     if (a == "--db") db = value();
     else if (a == "--flight") flight = value();
-    else if (a == "--video") video = value();
     else if (a == "--v4l2") v4l2 = value();
     else if (a == "--out") out = value();
     else if (a == "--camera") camera_path = value();
@@ -77,6 +82,10 @@ int main(int argc, char** argv) {
     else if (a == "--budget-ms") budget_ms = number(value());
     else if (a == "--seed") seed = static_cast<long long>(number(value()));
     else if (a == "--max-frames") max_frames = static_cast<long long>(number(value()));
+    else if (a == "--mavlink") mavlink_args.spec = value();
+    else if (a == "--mavlink-out") mavlink_args.output = value();
+    else if (a == "--mavlink-sysid") mavlink_args.system_id = static_cast<int>(number(value()));
+    else if (a == "--mavlink-compid") mavlink_args.component_id = static_cast<int>(number(value()));
     else if (a == "-h" || a == "--help") {
       std::fputs(kUsage, stdout);
       return 0;
@@ -85,9 +94,9 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  const int sources = !flight.empty() + !video.empty() + !v4l2.empty();
+  const int sources = !flight.empty() + !v4l2.empty();
   if (db.empty() || out.empty() || sources != 1) {
-    std::fprintf(stderr, "mavloc-localize: need --db, --out and exactly one of --flight, --video, --v4l2\n%s", kUsage);
+    std::fprintf(stderr, "mavloc-localize: need --db, --out and exactly one of --flight, --v4l2\n%s", kUsage);
     return 2;
   }
 
@@ -113,9 +122,6 @@ int main(int argc, char** argv) {
       source = std::make_unique<FlightFolderSource>(flight);
       if (!camera && source->camera()) camera = *source->camera();
       if (!camera) return Refuse(flight + ": no camera.yaml in the flight folder; pass --camera");
-    } else if (!video.empty()) {
-      if (!camera) return Refuse("--video needs --camera camera.yaml");
-      source = std::make_unique<VideoFileSource>(video);
     } else {
       if (!camera) return Refuse("--v4l2 needs --camera camera.yaml");
       source = std::make_unique<V4l2Source>(v4l2, camera->camera.width, camera->camera.height, max_frames);
@@ -124,6 +130,12 @@ int main(int argc, char** argv) {
     Localizer localizer(*tile, *camera, profile);
     FrontEnd front(*camera, profile, QueryFeatureOptionsForTile(*tile));
     PosesSink sink(out);
+    std::unique_ptr<mavlink::AutopilotLink> autopilot;
+    if (mavlink_args.enabled()) {
+      autopilot = std::make_unique<mavlink::AutopilotLink>(mavlink_args, localizer.geo_transform(),
+                                                           profile.max_position_sigma_m, *camera);
+      source = autopilot->WrapSource(std::move(source));
+    }
     std::fprintf(stderr,
                  "mavloc-localize: tile %s (%zu cutouts, %zu features, opened in %.1f ms), %s, "
                  "budget %s, %d thread%s, seed %llu\n",
@@ -135,12 +147,14 @@ int main(int argc, char** argv) {
     po.threads = profile.threads;
     po.ring_slots = profile.ring_slots;
     po.verbose = verbose;
+    po.output = autopilot ? autopilot->output() : nullptr;
     TimingCounters counters;
     std::unique_ptr<TrackingStage> tracking;
     if (profile.tracking)
-      tracking = std::make_unique<TrackingStage>(profile, *camera, localizer.undistorted(), localizer.geodesy());
+      tracking = std::make_unique<TrackingStage>(profile, *camera, localizer.undistorted(), localizer.geo_transform());
     const PipelineStats stats = RunPipeline(*source, front, localizer, sink, profile, po, &counters, tracking.get());
     sink.Close();
+    if (autopilot) autopilot->Finish();
 
     std::fprintf(stderr, "mavloc-localize: %lld frames in %.2f s ->", stats.frames, stats.wall_s);
     for (int s = 0; s < 8; ++s)

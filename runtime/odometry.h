@@ -33,7 +33,7 @@
 
 #include "common/camera.h"
 #include "common/dataset_io.h"
-#include "common/geodesy.h"
+#include "common/geo_transform.h"
 #include "runtime/budget.h"
 #include "common/features/features.h"
 #include "runtime/matcher.h"
@@ -137,20 +137,21 @@ class FrameOdometry {
 bool FixTiltAgreesWithVertical(const Pose& fix, double fix_yaw_var_deg2, const VerticalEstimate& vertical,
                                double fix_tilt_sigma_rad);
 
-// The filter options from the profile's tracker fields.
-TrackerOptions TrackerOptionsFromProfile(const RuntimeProfile& profile);
+// The odometry options from the profile (runtime/profile_bindings.h and
+// the derived settings).
 OdometryOptions OdometryOptionsFromProfile(const RuntimeProfile& profile);
 
 class TrackingStage {
  public:
   TrackingStage(const RuntimeProfile& profile, const CameraInfo& camera, const PinholeCamera& undistorted,
-                const Geodesy& geodesy);
+                const TileGeoTransform& geo_transform);
 
   // Visual odometry of the frame (stage kOdometry). Call before or after
   // Localizer::Solve, once per frame, in input order.
   void RunOdometry(const PreparedFrame& frame, StageTimes* times);
   // Fuses the frame's VO, its fix in *record (if status ok, source global)
   // and its magnetometer heading; rewrites *record once tracking (stage kTracking).
+  // A bad frame keeps its bad_frame record: the filter only moves to its time.
   void Fuse(const PreparedFrame& frame, PoseRecord* record, StageTimes* times);
 
   const Tracker& tracker() const { return tracker_; }
@@ -172,6 +173,9 @@ class TrackingStage {
   std::string Summary() const;
 
  private:
+  // Fuse's measurement updates and the record rewrite, for a readable frame.
+  void UpdateAndWriteRecord(const PreparedFrame& frame, PoseRecord* record);
+
   uint64_t seed_;
   bool feeds_prior_ = false;
   bool use_vertical_ = false;     // profile tracker_vertical: the tracker's tilt update
@@ -184,7 +188,7 @@ class TrackingStage {
   bool last_vertical_applied_ = false;
   int tilt_rejections_ = 0;
   int fix_decisions_[4] = {};  // by FixDecision
-  const Geodesy& geodesy_;
+  const TileGeoTransform& geo_transform_;
   FrameOdometry odometry_;
   Tracker tracker_;
   VoIncrement vo_;

@@ -10,8 +10,8 @@
 //   frame: every frame gets a row). A live frame's deadline starts when the
 //   source delivers it, so a frame that waited in the ring past its deadline
 //   is over_budget at once and costs the solver nothing: a late frame never
-//   delays the next one by more than the check. A recorded source (flight
-//   folder, video file) is read ahead faster than a camera would deliver:
+//   delays the next one by more than the check. A recorded source (a flight
+//   folder) is read ahead faster than a camera would deliver:
 //   its frames do not count the time they waited in the ring (as if
 //   captured just in time), else a slow solver would turn whole flights
 //   over_budget.
@@ -31,6 +31,7 @@
 #include "runtime/frame_source.h"
 #include "runtime/localizer.h"
 #include "runtime/odometry.h"
+#include "runtime/pose_output.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
 
@@ -50,6 +51,7 @@ struct PipelineOptions {
   int ring_slots = 3;
   int max_logged_messages = 10;  // bad-frame messages printed to stderr, then only counted
   bool verbose = false;          // one line per frame on stderr
+  PoseOutput* output = nullptr;  // also gets every row (nullable): the autopilot link
 };
 
 // A recorded source's frame taken by the solver at `now`: its capture time

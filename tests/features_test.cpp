@@ -12,6 +12,7 @@
 #include <cstring>
 #include <fstream>
 #include <random>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -24,6 +25,7 @@
 #include "common/features/image_ops.h"
 #include "common/features/orb.h"
 #include "tests/support/alloc_counter.h"
+#include "tests/test_image.h"
 #include "tests/test_util.h"
 
 namespace mavloc {
@@ -544,6 +546,21 @@ TEST(Features, KeypointsRespectBordersMaskAndBudgetWithoutAllocating) {
     EXPECT_EQ(a.keypoints()[i].x, b.keypoints()[i].x);
     EXPECT_EQ(std::memcmp(a.descriptor(i), b.descriptor(i), kDescriptorStrideBytes), 0);
   }
+}
+
+TEST(Features, BudgetAndOptionsChecked) {
+  const cv::Mat image = testing::SyntheticPhoto(425, 340);
+  FeatureOptions fo;
+  fo.max_keypoints = 300;
+  FeatureExtractor fx(fo);
+  FeatureSet fs(250);  // smaller than the budget: capped by the capacity
+  EXPECT_EQ(fx.Extract(image, cv::Mat(), &fs), 250);
+  FeatureSet big(1000);
+  EXPECT_LE(fx.Extract(image, cv::Mat(), &big), 300);
+  EXPECT_GT(big.size(), 250);
+  fo.max_keypoints = 0;
+  EXPECT_FALSE(fo.Check().empty());
+  EXPECT_THROW(FeatureExtractor{fo}, std::invalid_argument);
 }
 
 }  // namespace

@@ -17,6 +17,7 @@
 
 #include "common/random.h"
 #include "common/rotation.h"
+#include "common/geo_transform_fit.h"
 #include "common/geodesy.h"
 #include "common/features/features.h"
 #include "runtime/localizer.h"
@@ -612,6 +613,21 @@ TEST(Tracker, FusesNoisyVoWithSparseFixesConsistently) {
   EXPECT_LT(worst_bias_err, 2.0);
 }
 
+// The set-up of the filter tests on one random flight: the replayable seed
+// and the random state drawn from it, the default options and a tracker in
+// the default mount. A test draws its flight first (Fly), then its noise.
+class TrackerOnAFlight : public ::testing::Test {
+ protected:
+  void Fly(int frames) { f = MakeFlight(rng, frames); }
+
+  const uint64_t seed = TestSeed();
+  uint64_t rng = seed;
+  ::testing::ScopedTrace seed_trace{__FILE__, __LINE__, "replay with MAVLOC_TEST_SEED=" + std::to_string(seed)};
+  TrackerOptions o;
+  Flight f;
+  Tracker tr{o, BodyFromCamDefault()};
+};
+
 // Runs a flight with fixes every 8 frames up to frame `until`; returns the tracker.
 void RunUntil(uint64_t& rng, const Flight& f, size_t until, const TrackerOptions& o, Tracker* tr) {
   for (size_t k = 0; k < until; ++k) {
@@ -623,13 +639,8 @@ void RunUntil(uint64_t& rng, const Flight& f, size_t until, const TrackerOptions
   }
 }
 
-TEST(Tracker, GateRejectsAWrongFix) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, GateRejectsAWrongFix) {
+  Fly(200);
   RunUntil(rng, f, 101, o, &tr);
   ASSERT_TRUE(tr.tracking());
   const Vec3 before = tr.position();
@@ -650,13 +661,8 @@ TEST(Tracker, GateRejectsAWrongFix) {
   EXPECT_EQ(tr.rejected_streak(), 0);
 }
 
-TEST(Tracker, LongGapLosesTheTrackAndTheNextFixRecovers) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 300);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, LongGapLosesTheTrackAndTheNextFixRecovers) {
+  Fly(300);
   RunUntil(rng, f, 60, o, &tr);
   ASSERT_TRUE(tr.tracking());
   const double scale = tr.scale();
@@ -679,13 +685,8 @@ TEST(Tracker, LongGapLosesTheTrackAndTheNextFixRecovers) {
   EXPECT_LT((tr.position() - f.truth[k - 1].position).norm(), 2.0);
 }
 
-TEST(Tracker, RejectedStreakLosesTheTrackAndReinitialises) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, RejectedStreakLosesTheTrackAndReinitialises) {
+  Fly(200);
   RunUntil(rng, f, 80, o, &tr);
   ASSERT_TRUE(tr.tracking());
   // The track has drifted 15 m (say, VO on a moving bus): every fix is
@@ -810,13 +811,8 @@ double AxisElevationDeg(const Pose& p) { return RadToDeg(std::asin(p.world_from_
 // and yaw pass the gate (zurich flight_00: a far plane of points)
 // moves the track's pitch by its weight only, not to its own; VO carried the
 // pitch well since the last fix.
-TEST(Tracker, AWeakFixDoesNotImposeItsTilt) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, AWeakFixDoesNotImposeItsTilt) {
+  Fly(200);
   RunUntil(rng, f, 101, o, &tr);
   ASSERT_TRUE(tr.tracking());
   const size_t k = 101;
@@ -837,13 +833,8 @@ TEST(Tracker, AWeakFixDoesNotImposeItsTilt) {
 // and roll: a tilt the VO chain got wrong by 8 deg (inside the tilt
 // variance's 3 sigma) moves to the measured one; a measurement 6 sigma
 // off the track is gated out and changes nothing.
-TEST(Tracker, VerticalMeasurementCorrectsADriftedTiltAndGrossOnesAreGated) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, VerticalMeasurementCorrectsADriftedTiltAndGrossOnesAreGated) {
+  Fly(200);
   RunUntil(rng, f, 101, o, &tr);
   ASSERT_TRUE(tr.tracking());
   const size_t k = 101;
@@ -886,13 +877,8 @@ TEST(Tracker, VerticalMeasurementCorrectsADriftedTiltAndGrossOnesAreGated) {
 // building's copy of the facade). They disagree with each other, so they do
 // not end a track that VO carries, however many in a row; a right fix is
 // accepted afterwards.
-TEST(Tracker, ScatteredWrongFixesDoNotEndTheTrack) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 200);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, ScatteredWrongFixesDoNotEndTheTrack) {
+  Fly(200);
   RunUntil(rng, f, 80, o, &tr);
   ASSERT_TRUE(tr.tracking());
   Mat4 cov;
@@ -1374,13 +1360,8 @@ TEST(Tracker, AVoStepThatTurnsBackIsNotUsedOnce) {
   EXPECT_FALSE(bad.Check().empty());
 }
 
-TEST(Tracker, InitialisesTheScaleFromTwoFixes) {
-  const uint64_t seed = TestSeed();
-  MAVLOC_SEED_TRACE(seed);
-  uint64_t rng = seed;
-  TrackerOptions o;
-  const Flight f = MakeFlight(rng, 60);
-  Tracker tr(o, BodyFromCamDefault());
+TEST_F(TrackerOnAFlight, InitialisesTheScaleFromTwoFixes) {
+  Fly(60);
   Mat4 cov;
   tr.Predict(f.t[0], VoIncrement{});
   EXPECT_EQ(tr.UpdateFix(NoisyFix(rng, f.truth[0], &cov), cov), FixDecision::kPending);
@@ -1568,8 +1549,10 @@ TEST(FrameOdometry, AnUnchainedStepWithFewInliersIsNotTrusted) {
 
 // Frames of the FeatureWorld flight through TrackingStage, with a "fix" from
 // the Localizer every 6th frame from frame 3 on (noisy truth), one wrong fix,
-// and the other frames failed (no_match) or corrupt (bad_frame).
-TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
+// and the other frames failed (no_match) or corrupt (bad_frame). Every
+// readable frame after initialisation gets a pose; the corrupt one keeps its
+// bad_frame row (never the predicted pose) and the track carries on past it.
+TEST(TrackingStage, EveryReadableFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);
   uint64_t rng = seed;
@@ -1578,11 +1561,14 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   camera.camera = FeatureWorldCamera();
   RuntimeProfile profile;
   const Geodesy geodesy("EPSG:21781");
-  TrackingStage stage(profile, camera, camera.camera, geodesy);
+  const Vec3 origin(683000, 247000, 400);
+  // The tile's WGS84 transform around the flight (as the tile writer fits it).
+  const TileGeoTransform geo = FitTileGeoTransform(
+      geodesy, GeoBox{origin - Vec3(1000, 1000, 500), origin + Vec3(1000, 1000, 1500)}, origin.z());
+  TrackingStage stage(profile, camera, camera.camera, geo);
   PreparedFrame frame(profile.max_keypoints);
   PoseRecord record;
   Localizer::PrepareRecord(&record);
-  const Vec3 origin(683000, 247000, 400);
   int first_tracked = -1, tracked = 0, global = 0, rejected = 0;
   double worst_m = 0;
   for (int k = 0; k < 24; ++k) {
@@ -1615,6 +1601,12 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
     StageTimes times;
     stage.RunOdometry(frame, &times);
     stage.Fuse(frame, &record, &times);
+    if (frame.bad) {
+      EXPECT_EQ(record.status, PoseStatus::kBadFrame);
+      EXPECT_FALSE(record.has_pose);
+      EXPECT_TRUE(stage.tracker().tracking()) << "a corrupt frame must not end the track";
+      continue;
+    }
     if (!stage.tracker().tracking()) {
       EXPECT_EQ(first_tracked, -1) << "lost at frame " << k;
       continue;
@@ -1642,7 +1634,7 @@ TEST(TrackingStage, EveryFrameAfterInitialisationGetsATrackedOrGlobalPose) {
   EXPECT_EQ(first_tracked, 9);  // the second fix (frame 9) starts the track
   EXPECT_EQ(global, 2);         // frames 9 and 21; 15 was wrong
   EXPECT_EQ(rejected, 1);
-  EXPECT_EQ(tracked, 24 - 9 - 2);
+  EXPECT_EQ(tracked, 24 - 9 - 2 - 1);  // less the two fixes and the corrupt frame 16
   // The run's summary counts the same decisions: frame 3 kept, 9 started
   // the track, 15 rejected, 21 accepted.
   EXPECT_EQ(stage.fix_decisions(FixDecision::kPending), 1);

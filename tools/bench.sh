@@ -109,7 +109,7 @@ the historical anchor.
 - **Flight comparison** (\`mavloc-bench compare --dataset DATASET --flight ID
   --method NAME=POSES.csv[@MS] ... [--note NAME=TEXT] [--cpu NAME=MS]
   [--common-frames]\`): poses.csv files of the same flight side by side,
-  scored by \`tools/evaluation.h\` (docs/dataset.md#metrics). Wall time per
+  scored by \`tools/eval/evaluation.h\` (docs/dataset.md#metrics). Wall time per
   frame is the median of the \`ms\` column or the given \`@MS\`; \`--cpu\` is a
   method's mean process CPU ms per frame (bench.sh takes mavloc's from
   \`runtime_cpu.txt\`, the seed pipeline's and COLMAP's from their logs), and
@@ -156,6 +156,16 @@ the historical anchor.
   to each method's format before the clock starts; methods are interleaved
   trial by trial with a rotating start. The summary puts the better of our
   two minimal solvers against USAC with the target's verdict.
+- **MAVLink link** (\`mavloc-bench mavlink [--frames N] [--rate HZ]\`): how
+  soon a pose is on the wire to the autopilot (docs/companion.md).
+  \`PosePublisher::Publish\` of \`runtime/mavlink/\` sends ODOMETRY over UDP to
+  a receiver thread on 127.0.0.1 in the same process, one pose per frame at
+  HZ (default 30, a camera's rate) for N frames (default 300). Sent: from
+  the Publish call (the pose known) until \`sendto\` returned; received: until
+  the receiver thread has the datagram (its wake-up included). Median, p99,
+  max, the share within 1 ms, the ratio of the medians to the baseline in
+  the same run (a bare \`sendto\` of a 245-byte datagram, ODOMETRY's size, on
+  the same path), and heap allocations per frame after the first 10.
 
 ## Reading the tables
 
@@ -199,8 +209,8 @@ if [ "$REPORT_ONLY" = 0 ]; then
 
 # ---- build ----
 TARGETS=(mavloc-bench mavloc-synth mavloc-build mavloc-localize mavloc-eval)
-[ -f "$ROOT/tools/seed_baseline_main.cpp" ] && TARGETS+=(mavloc-seed-baseline)
-[ -f "$ROOT/tools/colmap_export_main.cpp" ] && TARGETS+=(mavloc-colmap-export)
+[ -f "$ROOT/tools/peers/seed_baseline_main.cpp" ] && TARGETS+=(mavloc-seed-baseline)
+[ -f "$ROOT/tools/peers/colmap_export_main.cpp" ] && TARGETS+=(mavloc-colmap-export)
 echo "bench: building ${TARGETS[*]} into $BUILD"
 cmake -S "$ROOT" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release -DMAVLOC_BENCHMARKS=ON -DMAVLOC_TESTS=OFF >"$OUT/configure.log" 2>&1 \
   || { tail -30 "$OUT/configure.log"; echo "bench: configure failed" >&2; exit 1; }
@@ -236,6 +246,10 @@ if [ "$SOLVERS" = 1 ]; then
   { echo "trials=$TRIALS"; echo "date_utc=$(date -u +%Y-%m-%dT%H:%M:%SZ)"; echo "load_at_start=$LOAD_START"; } \
     >"$OUT/tables_solvers/run.txt"
 fi
+echo "bench: mavlink (pose known -> ODOMETRY on the wire)"
+mkdir -p "$OUT/tables_mavlink"
+"${PIN[@]}" "$BIN/mavloc-bench" mavlink --out "$OUT/tables_mavlink" >/dev/null 2>&1
+{ echo "date_utc=$(date -u +%Y-%m-%dT%H:%M:%SZ)"; echo "load_at_start=$LOAD_START"; } >"$OUT/tables_mavlink/run.txt"
 echo "bench: runtime on $PRESET/$FLIGHT"
 "${PIN[@]}" "$BIN/mavloc-bench" runtime --db "$TILE" --flight "$DATA/flights/$FLIGHT" --dataset "$DATA" --out "$TABLES" \
   --repeats "${REPEATS:-1}" >/dev/null
@@ -334,6 +348,14 @@ DOC="$ROOT/BENCHMARKS.md"
     echo "Rerun: \`$RUN_PIN build-bench/bin/mavloc-bench solvers --trials $(sed -n 's/^trials=//p' "$OUT/tables_solvers/run.txt") --out out/bench/tables_solvers\`"
     echo
     cat "$OUT/tables_solvers/solvers.md"
+  fi
+  if [ -f "$OUT/tables_mavlink/mavlink.md" ]; then
+    echo
+    echo "## MAVLink link ($(sed -n 's/^date_utc=//p' "$OUT/tables_mavlink/run.txt"), load average at start $(sed -n 's/^load_at_start=//p' "$OUT/tables_mavlink/run.txt"))"
+    echo
+    echo "Rerun: \`$RUN_PIN build-bench/bin/mavloc-bench mavlink --out out/bench/tables_mavlink\`"
+    echo
+    sed 's/^## /### /' "$OUT/tables_mavlink/mavlink.md"
   fi
 } >"$DOC.tmp"
 # Never commit a machine path: the tables name the output folder relatively.

@@ -27,6 +27,7 @@
 #include "common/csv.h"
 #include "common/dataset_io.h"
 #include "common/error.h"
+#include "common/features/orb.h"
 #include "common/geodesy.h"
 #include "common/tile_format.h"
 
@@ -280,7 +281,11 @@ std::string SpecsText(const std::vector<CutoutSpec>& specs) {
 std::string FeatureOptionsText(const DatabaseFeatureOptions& o) {
   std::ostringstream t;
   const FeatureOptions& f = o.features;
-  t << "type=" << FeatureTypeName(f.type) << " levels=" << f.pyramid_levels << " scale=" << f.scale_factor
+  // The comparison pattern is part of what a descriptor means: a work
+  // directory of another pattern must not be reused.
+  char pattern[24];
+  std::snprintf(pattern, sizeof pattern, "%016llx", static_cast<unsigned long long>(BriefPatternHash()));
+  t << "type=" << FeatureTypeName(f.type) << " pattern=" << pattern << " levels=" << f.pyramid_levels << " scale=" << f.scale_factor
     << " fast=" << f.fast_threshold << " edge=" << f.edge_threshold_px
     << " clahe=" << FormatDouble(f.contrast_clip) << "/" << f.contrast_tile_px
     << " presmooth=" << FormatDouble(f.presmooth_sigma_px) << " upright=" << f.upright

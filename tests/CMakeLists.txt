@@ -67,6 +67,12 @@ mavloc_test(synth_test LIBS mavloc_synth PROGRAMS mavloc-synth
 mavloc_test(eval_test LIBS mavloc_eval PROGRAMS mavloc-eval)
 mavloc_test(eval_plots_test LIBS mavloc_eval PROGRAMS mavloc-eval)
 mavloc_test(seed_baseline_test LIBS mavloc_peers)
+mavloc_test(pattern_learning_test LIBS mavloc_features_tools)
+# The shipped comparison pattern is what its documented command learns.
+add_test(NAME LearnedPatternIsReproducible COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:mavloc-learn-pattern>
+  -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/brief_pattern.inc
+  -P ${CMAKE_CURRENT_SOURCE_DIR}/learned_pattern_check.cmake)
+set_tests_properties(LearnedPatternIsReproducible PROPERTIES LABELS "pattern_learning;realdata;slow" TIMEOUT 900)
 # the whole chain: mavloc-synth, mavloc-build, mavloc-localize, mavloc-eval
 mavloc_test(end_to_end_test LIBS mavloc_alloc_counter mavloc_synth mavloc_eval
             PROGRAMS mavloc-synth mavloc-build mavloc-localize mavloc-eval SLOW "^EndToEnd\\.")

@@ -13,6 +13,9 @@
 #include <fstream>
 #include <random>
 #include <stdexcept>
+#include <set>
+#include <tuple>
+#include <array>
 #include <string>
 #include <vector>
 
@@ -24,6 +27,7 @@
 #include "common/features/features.h"
 #include "common/features/image_ops.h"
 #include "common/features/orb.h"
+#include "common/random.h"
 #include "tests/support/alloc_counter.h"
 #include "tests/test_image.h"
 #include "tests/test_util.h"
@@ -292,30 +296,88 @@ TEST(ImageOps, ClaheInvariants) {
 
 // ---- the descriptor --------------------------------------------------------------------
 
-TEST(Brief, PatternIsInsideThePatchGaussianAndFixed) {
-  const auto& p = BriefPattern();
-  double sum = 0, sum_sq = 0;
-  uint64_t hash = 1469598103934665603ull;  // FNV-1a over the coordinates
-  for (const BriefPair& q : p) {
-    for (int v : {q.x1, q.y1, q.x2, q.y2}) {
-      sum += v;
-      sum_sq += v * v;
-      hash = (hash ^ static_cast<uint8_t>(v)) * 1099511628211ull;
-    }
-    EXPECT_LE(q.x1 * q.x1 + q.y1 * q.y1, kPatchRadius * kPatchRadius);
-    EXPECT_LE(q.x2 * q.x2 + q.y2 * q.y2, kPatchRadius * kPatchRadius);
+// The shipped pattern: distinct pairs of distinct points within 13 px of
+// the centre (room to steer), each bit close to an even split and the bits
+// far less correlated than those of pairs drawn from a Gaussian, measured
+// on images it was not learned from (synthetic textures, tests/test_image.h).
+TEST(Brief, PatternIsInsideThePatchBalancedAndFixed) {
+  const auto& pattern = BriefPattern();
+  std::set<std::tuple<int, int, int, int>> seen;
+  for (const BriefPair& q : pattern) {
+    EXPECT_LE(q.x1 * q.x1 + q.y1 * q.y1, 13 * 13);
+    EXPECT_LE(q.x2 * q.x2 + q.y2 * q.y2, 13 * 13);
     EXPECT_FALSE(q.x1 == q.x2 && q.y1 == q.y2);
+    EXPECT_TRUE(seen.insert({q.x1, q.y1, q.x2, q.y2}).second);
   }
-  const double n = 4.0 * kBriefPairs, mean = sum / n, sd = std::sqrt(sum_sq / n - mean * mean);
-  EXPECT_NEAR(mean, 0, 0.6);
-  // N(0, sigma^2 I) cut at radius R: E[r^2] = 2 sigma^2 (1 - (1 + a) e^-a) / (1 - e^-a), a = R^2 / (2 sigma^2).
-  const double sigma = 31.0 / 5.0, a = kPatchRadius * kPatchRadius / (2 * sigma * sigma);
-  const double expected_sd = sigma * std::sqrt((1 - (1 + a) * std::exp(-a)) / (1 - std::exp(-a)));
-  EXPECT_NEAR(sd, expected_sd, 0.25);
+  // Bits of the pattern and of a Gaussian one over the keypoints of synthetic photographs.
+  FeatureOptions fo = DefaultTileFeatureOptions();
+  fo.max_keypoints = 800;
+  FeatureExtractor extractor(fo);
+  FeatureSet features(800);
+  uint64_t rng = TestSeed();
+  std::array<BriefPair, kBriefPairs> gaussian{};
+  for (BriefPair& q : gaussian) {
+    auto point = [&](int8_t* x, int8_t* y) {
+      for (;;) {
+        const long px = std::lround(31.0 / 5.0 * RandomGaussian(rng)), py = std::lround(31.0 / 5.0 * RandomGaussian(rng));
+        if (px * px + py * py > 13 * 13) continue;
+        *x = static_cast<int8_t>(px);
+        *y = static_cast<int8_t>(py);
+        return;
+      }
+    };
+    do {
+      point(&q.x1, &q.y1);
+      point(&q.x2, &q.y2);
+    } while (q.x1 == q.x2 && q.y1 == q.y2);
+  }
+  auto statistics = [&](const std::array<BriefPair, kBriefPairs>& p, double* bias, double* correlation) {
+    std::vector<std::array<uint8_t, kBriefPairs>> bits;
+    for (int image = 0; image < 4; ++image) {
+      extractor.Extract(testing::SyntheticPhoto(640, 360, 100 + image), cv::Mat(), &features);
+      for (int k = 0; k < features.size(); ++k) {
+        const Keypoint& kp = features.keypoints()[k];
+        const cv::Mat& level = extractor.DescriptorImage(kp);
+        const cv::Point c = extractor.DescriptorPixel(kp);
+        std::array<uint8_t, kBriefPairs> b{};
+        for (int i = 0; i < kBriefPairs; ++i) {
+          const BriefPair& q = p[static_cast<size_t>(i)];
+          b[static_cast<size_t>(i)] = level.at<uint8_t>(c.y + q.y1, c.x + q.x1) < level.at<uint8_t>(c.y + q.y2, c.x + q.x2);
+        }
+        bits.push_back(b);
+      }
+    }
+    const double n = static_cast<double>(bits.size());
+    std::vector<double> mean(kBriefPairs, 0);
+    for (const auto& b : bits)
+      for (int i = 0; i < kBriefPairs; ++i) mean[static_cast<size_t>(i)] += b[static_cast<size_t>(i)] / n;
+    *bias = 0;
+    *correlation = 0;
+    long pairs = 0;
+    for (int i = 0; i < kBriefPairs; ++i) {
+      const double pi = mean[static_cast<size_t>(i)];
+      *bias += std::abs(pi - 0.5) / kBriefPairs;
+      for (int j = 0; j < i; j += 7, ++pairs) {  // every 7th pair of bits is plenty
+        const double pj = mean[static_cast<size_t>(j)];
+        double both = 0;
+        for (const auto& b : bits) both += (b[static_cast<size_t>(i)] & b[static_cast<size_t>(j)]) / n;
+        const double var = pi * (1 - pi) * pj * (1 - pj);
+        *correlation += var > 0 ? std::abs(both - pi * pj) / std::sqrt(var) : 1.0;
+      }
+    }
+    *correlation /= static_cast<double>(pairs);
+  };
+  double bias = 0, correlation = 0, g_bias = 0, g_correlation = 0;
+  statistics(pattern, &bias, &correlation);
+  statistics(gaussian, &g_bias, &g_correlation);
+  SCOPED_TRACE(::testing::Message() << "learned: bias " << bias << " correlation " << correlation << "; Gaussian: bias "
+                                    << g_bias << " correlation " << g_correlation);
+  EXPECT_LT(bias, 0.05);
+  EXPECT_LT(correlation, 0.8 * g_correlation);
   // The pattern is part of the tile format: a change must come with a new
   // tile schema version (schemas/tile.fbs), and this value with it.
-  constexpr uint64_t kPatternHashOfSchemaVersion3 = 0x44bb27fd0155f9ffull;
-  EXPECT_EQ(hash, kPatternHashOfSchemaVersion3);
+  constexpr uint64_t kPatternHashOfSchemaVersion4 = 0x8460b302f415f7e7ull;
+  EXPECT_EQ(BriefPatternHash(), kPatternHashOfSchemaVersion4);
 }
 
 std::vector<float> ReadHomography(const std::string& path) {
@@ -367,8 +429,10 @@ std::vector<std::pair<int, int>> MutualMatches(const FeatureSet& a, const Featur
 // img1 reappear in img3 / img4 where the homography puts them, and the
 // descriptors of img3 / img4 steered along img1's x axis through the
 // homography match img1's upright ones at those places. Measured (default
-// tile features, 1000 keypoints): img3 512 of 991 repeated, 264 of 372
-// mutual matches correct; img4 270 of 1000, 100 of 305.
+// tile features, 1000 keypoints): img3 512 of 991 repeated, 277 of 399
+// mutual matches correct; img4 270 of 1000, 103 of 330 (the comparison
+// pattern was learned from these photographs among others, without their
+// homographies: common/features/orb.h).
 TEST(Features, RepeatableAndMatchingUnderKnownHomographies) {
   const cv::Mat reference = cv::imread(kOxford + "boat/img1.png", cv::IMREAD_GRAYSCALE);
   ASSERT_FALSE(reference.empty());

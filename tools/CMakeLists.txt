@@ -8,6 +8,8 @@
 #           mavloc-seed-baseline, mavloc-colmap-export; tools/colmap_peer.sh)
 #   cli/    small command-line programs (mavloc_cli: the image-pair matcher
 #           behind mavloc-match; mavloc-geo, mavloc-inspect, mavloc-refine)
+#   features/  learning the descriptor's comparison pattern (mavloc_features_tools,
+#           mavloc-learn-pattern, writes common/features/brief_pattern.inc)
 #   bench/  the benchmark program (MAVLOC_BENCHMARKS=ON; tools/bench.sh)
 
 # One static library of the folder's non-program sources, linking `deps`.
@@ -29,6 +31,9 @@ mavloc_add_programs(tools/peers mavloc_peers mavloc_eval)
 
 mavloc_add_tools_library(mavloc_cli cli mavloc_builder mavloc_runtime mavloc_geodesy mavloc_common)
 mavloc_add_programs(tools/cli mavloc_cli)
+
+mavloc_add_tools_library(mavloc_features_tools features mavloc_features opencv_imgcodecs)
+mavloc_add_programs(tools/features mavloc_features_tools)
 
 if(MAVLOC_BENCHMARKS)
   add_subdirectory(bench)

@@ -256,6 +256,13 @@ void FeatureExtractor::Describe(const cv::Matx33d* image_from_reference, Feature
   }
 }
 
+cv::Point FeatureExtractor::DescriptorPixel(const Keypoint& kp) const {
+  // The inverse of the level-0 position Describe gives a corner.
+  const size_t level = static_cast<size_t>(kp.octave);
+  return {static_cast<int>(std::lround((kp.x + 0.5f) / level_scale_x_[level] - 0.5f)),
+          static_cast<int>(std::lround((kp.y + 0.5f) / level_scale_y_[level] - 0.5f))};
+}
+
 int FeatureExtractor::Extract(const cv::Mat& image, const cv::Mat& mask, FeatureSet* out,
                               const cv::Matx33d* image_from_reference) {
   out->Clear(options_.type);

@@ -146,6 +146,11 @@ class FeatureExtractor {
 
   // The preprocessed image the last Extract detected on (level 0 of the pyramid).
   const cv::Mat& preprocessed() const { return levels_[0]; }
+  // What the descriptor of a keypoint of the last Extract was computed on:
+  // the smoothed image of its pyramid level (kp.octave) and its pixel there
+  // (for learning and checking the comparison pattern, tools/features/).
+  const cv::Mat& DescriptorImage(const Keypoint& kp) const { return smoothed_[static_cast<size_t>(kp.octave)]; }
+  cv::Point DescriptorPixel(const Keypoint& kp) const;
 
  private:
   const cv::Mat& Preprocess(const cv::Mat& gray);

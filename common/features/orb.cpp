@@ -5,50 +5,18 @@
 #include <numbers>
 
 namespace mavloc {
-namespace {
-
-// SplitMix64 (Steele, Lea, Flood, OOPSLA 2014): small, portable, fixed output.
-uint64_t SplitMix64(uint64_t* state) {
-  uint64_t z = (*state += 0x9e3779b97f4a7c15ull);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-  return z ^ (z >> 31);
-}
-
-double Uniform01(uint64_t* state) { return (static_cast<double>(SplitMix64(state) >> 11) + 0.5) * 0x1.0p-53; }
-
-// One point of N(0, sigma^2 I) in the disc of radius kPatchRadius, rounded.
-void GaussianPoint(uint64_t* state, int8_t* x, int8_t* y) {
-  const double sigma = 31.0 / 5.0;
-  for (;;) {
-    // Box-Muller.
-    const double r = sigma * std::sqrt(-2.0 * std::log(Uniform01(state)));
-    const double a = 2.0 * std::numbers::pi * Uniform01(state);
-    const long px = std::lround(r * std::cos(a)), py = std::lround(r * std::sin(a));
-    if (px * px + py * py > kPatchRadius * kPatchRadius) continue;
-    *x = static_cast<int8_t>(px);
-    *y = static_cast<int8_t>(py);
-    return;
-  }
-}
-
-std::array<BriefPair, kBriefPairs> MakePattern() {
-  std::array<BriefPair, kBriefPairs> pattern{};
-  uint64_t state = kBriefPatternSeed;
-  for (BriefPair& p : pattern) {
-    do {
-      GaussianPoint(&state, &p.x1, &p.y1);
-      GaussianPoint(&state, &p.x2, &p.y2);
-    } while (p.x1 == p.x2 && p.y1 == p.y2);
-  }
-  return pattern;
-}
-
-}  // namespace
-
 const std::array<BriefPair, kBriefPairs>& BriefPattern() {
-  static const std::array<BriefPair, kBriefPairs> pattern = MakePattern();
-  return pattern;
+  static constexpr std::array<BriefPair, kBriefPairs> kPattern = {{
+#include "common/features/brief_pattern.inc"
+  }};
+  return kPattern;
+}
+
+uint64_t BriefPatternHash() {
+  uint64_t hash = 1469598103934665603ull;
+  for (const BriefPair& q : BriefPattern())
+    for (int v : {q.x1, q.y1, q.x2, q.y2}) hash = (hash ^ static_cast<uint8_t>(v)) * 1099511628211ull;
+  return hash;
 }
 
 float HarrisResponse(const cv::Mat& image, int x, int y, int block_size, float k) {

@@ -3,12 +3,19 @@
 // ranks FAST corners, the intensity-centroid orientation, and a steered
 // binary descriptor of 256 intensity comparisons in a 31 x 31 patch.
 //
-// The comparison pattern is this project's own: 256 pairs of points drawn
-// independently from an isotropic Gaussian of sigma 31 / 5 px (BRIEF's
-// "G II" sampling, Calonder et al., ECCV 2010), rejected outside the disc of
-// radius 15 (so a rotated pattern stays in the patch) and when both points
-// of a pair coincide, from a fixed-seed generator (kBriefPatternSeed): the
-// same pattern on every machine and in every build.
+// The comparison pattern is this project's own, learned by
+// mavloc-learn-pattern (tools/features/pattern_learning.h: tests that split
+// keypoint patches evenly, are little correlated with each other and flip
+// rarely between a patch and its twin in a perturbed copy of the image)
+// from the keypoints of the test photographs, described as tiles describe
+// them:
+//   mavloc-learn-pattern --out common/features/brief_pattern.inc \
+//     tests/data/oxford/boat/img*.png tests/data/oxford/bark/img*.png \
+//     tests/data/strecha/Herz-Jesus-P8/images/*.png
+// (ctest LearnedPatternIsReproducible reruns it). On the small world's
+// oracle pairs it gives 81.0 correct matches per pair against 67.4 for
+// pairs drawn from a Gaussian (docs/matcher.md). Both points of every pair
+// lie within 13 px of the centre, so a steered pattern stays in the patch.
 #pragma once
 
 #include <array>
@@ -21,13 +28,15 @@ namespace mavloc {
 constexpr int kBriefPairs = 256;
 constexpr int kBriefBytes = kBriefPairs / 8;
 constexpr int kPatchRadius = 15;  // the 31 x 31 patch
-constexpr uint64_t kBriefPatternSeed = 0x6d61766c6f630001ull;
 
 struct BriefPair {
   int8_t x1, y1, x2, y2;
 };
-// The pattern (made once, on first use; no heap).
+// The pattern (common/features/brief_pattern.inc).
 const std::array<BriefPair, kBriefPairs>& BriefPattern();
+// FNV-1a over the pattern's coordinates: what a tile's descriptors were
+// made with (the builder's cache keys on it).
+uint64_t BriefPatternHash();
 
 // Harris measure det(M) - k trace(M)^2 of the 3 x 3 Sobel gradients summed
 // over the block_size x block_size window centred at (x, y); the gradients

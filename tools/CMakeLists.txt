@@ -8,8 +8,9 @@
 #           mavloc-seed-baseline, mavloc-colmap-export; tools/colmap_peer.sh)
 #   cli/    small command-line programs (mavloc_cli: the image-pair matcher
 #           behind mavloc-match; mavloc-geo, mavloc-inspect, mavloc-refine)
-#   features/  learning the descriptor's comparison pattern (mavloc_features_tools,
-#           mavloc-learn-pattern, writes common/features/brief_pattern.inc)
+#   features/  the descriptor's comparison pattern: learning it (mavloc_features_tools,
+#           mavloc-learn-pattern, writes common/features/brief_pattern.inc) and
+#           scoring the extractor on oracle pairs (mavloc-score-oracle-pairs)
 #   bench/  the benchmark program (MAVLOC_BENCHMARKS=ON; tools/bench.sh)
 
 # One static library of the folder's non-program sources, linking `deps`.

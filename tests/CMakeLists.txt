@@ -47,7 +47,7 @@ mavloc_test(dataset_io_test LIBS mavloc_synth PROGRAMS mavloc-synth)
 # builder/
 mavloc_test(air_views_test LIBS mavloc_builder)
 mavloc_test(builder_test LIBS mavloc_synth PROGRAMS mavloc-build
-            SLOW "^Pipeline\\.(WorkDirectoryCacheRedoesOnlyWhatChanged|BadPanoramasAreRefusedByNameWhileTheOthersBuild)$")
+            SLOW "^Pipeline\\.(WorkDirectoryCacheRedoesOnlyWhatChanged|ChangedCachedOutputsAreRebuiltNotReused|BadPanoramasAreRefusedByNameWhileTheOthersBuild)$")
 mavloc_test(refine_test LIBS mavloc_synth PROGRAMS mavloc-synth SLOW "^Refine\\.TinySyntheticWorldMeetsTheIssueTargets$")
 mavloc_test(tile_test LIBS mavloc_builder PROGRAMS mavloc-build mavloc-inspect)
 mavloc_test(features_test LIBS mavloc_alloc_counter mavloc_features opencv_imgcodecs LABELS realdata)
@@ -61,6 +61,8 @@ mavloc_test(runtime_test LIBS mavloc_alloc_counter mavloc_builder mavloc_runtime
 mavloc_test(tracking_test LIBS mavloc_alloc_counter mavloc_runtime mavloc_geodesy)
 mavloc_test(vertical_test LIBS mavloc_runtime)
 mavloc_test(mavlink_test LIBS mavloc_alloc_counter mavloc_runtime mavloc_geodesy)
+# hostile input and faults against the built programs
+mavloc_test(faults_test LIBS mavloc_builder mavloc_runtime PROGRAMS mavloc-localize mavloc-eval mavloc-match mavloc-geo)
 # tools/
 mavloc_test(synth_test LIBS mavloc_synth PROGRAMS mavloc-synth
             SLOW "^(TinyDataset\\.|SynthGenerator\\.SameSeedSameBytesOtherSeedOtherWorld$)")
@@ -92,5 +94,7 @@ foreach(src IN LISTS MAVLOC_TEST_SOURCES)
     message(FATAL_ERROR "tests/${name}.cpp is not declared in tests/CMakeLists.txt (mavloc_test)")
   endif()
 endforeach()
+# The fuzz targets' corpus replay (tests/fuzz/).
+add_subdirectory(fuzz)
 # The MAVLink link tests: node-mavlink, the stand-in autopilot's programs.
 include(${CMAKE_CURRENT_SOURCE_DIR}/mavlink/node_decoder.cmake)

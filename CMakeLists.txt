@@ -82,19 +82,18 @@ function(mavloc_add_programs folder)
 endfunction()
 
 # What the runtime may load (checked at the end of this file and after every
-# link of mavloc-localize, runtime/CMakeLists.txt). mavloc_runtime_pending:
-# the OpenCV modules the runtime still links until its own decoder and
-# feature extractor replace them; remove a name once it is gone.
-set(mavloc_runtime_pending "features2d")
+# link of mavloc-localize, runtime/CMakeLists.txt).
 set(MAVLOC_RUNTIME_MAX_LIBRARIES 40)  # most shared libraries mavloc-localize may load (ldd)
 set(mavloc_runtime_check
   ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:mavloc-localize> -DMAX_LIBRARIES=${MAVLOC_RUNTIME_MAX_LIBRARIES}
-  -DPENDING=${mavloc_runtime_pending} -P ${CMAKE_SOURCE_DIR}/cmake/check_runtime_libraries.cmake)
+  -P ${CMAKE_SOURCE_DIR}/cmake/check_runtime_libraries.cmake)
 
 add_subdirectory(schemas)
 add_subdirectory(common)
+add_subdirectory(common/features)
 add_subdirectory(builder)
 add_subdirectory(runtime)
+add_subdirectory(tests/support)
 add_subdirectory(tools)
 add_subdirectory(firmware_cfg)
 if(MAVLOC_TESTS)
@@ -107,14 +106,10 @@ endif()
 # builder-side or desktop dependency crept in.
 set(mavloc_runtime_forbidden
   "mavloc_builder|mavloc_geodesy|mavloc_tools|embree|OpenImageIO|OpenEXR|Imath|PROJ|proj|GEOGRAPHICLIB|[Gg]eographic|sqlite"
-  "|opencv_(videoio|highgui|calib3d|flann|dnn|ml|objdetect|photo|stitching|video)$"
-  "|opencv_(imgcodecs)$"
-  "|opencv_(features2d)$")
+  "|opencv_(videoio|highgui|calib3d|flann|features2d|imgcodecs|dnn|ml|objdetect|photo|stitching|video)$")
 string(JOIN "" mavloc_runtime_forbidden ${mavloc_runtime_forbidden})
-string(REPLACE "|opencv_(${mavloc_runtime_pending})$" "" mavloc_runtime_forbidden "${mavloc_runtime_forbidden}")
-# The link closure of a target; the libraries of targets matching `stop` are
-# not followed (a pending module brings its own, e.g. features2d brings flann).
-function(mavloc_collect_links target stop out_var)
+# The link closure of a target (CMake targets and the libraries they name).
+function(mavloc_collect_links target out_var)
   set(seen "")
   set(todo ${target})
   while(todo)
@@ -124,9 +119,6 @@ function(mavloc_collect_links target stop out_var)
       continue()
     endif()
     list(APPEND seen ${t})
-    if(stop AND t MATCHES "opencv_(${stop})$")
-      continue()
-    endif()
     get_target_property(libs ${t} LINK_LIBRARIES)
     get_target_property(ilibs ${t} INTERFACE_LINK_LIBRARIES)
     foreach(l IN LISTS libs ilibs)
@@ -137,11 +129,11 @@ function(mavloc_collect_links target stop out_var)
   endwhile()
   set(${out_var} ${seen} PARENT_SCOPE)
 endfunction()
-mavloc_collect_links(mavloc-localize "${mavloc_runtime_pending}" runtime_links)
+mavloc_collect_links(mavloc-localize runtime_links)
 foreach(l IN LISTS runtime_links)
   if(l MATCHES "${mavloc_runtime_forbidden}")
     message(FATAL_ERROR "mavloc-localize links ${l}: the runtime must not depend on the builder, PROJ, "
-      "GeographicLib, sqlite, Embree, OpenImageIO, OpenEXR or OpenCV's videoio, highgui, calib3d, flann (docs/design.md#layout)")
+      "GeographicLib, sqlite, Embree, OpenImageIO, OpenEXR or an OpenCV module beyond core and imgproc (docs/design.md#layout)")
   endif()
 endforeach()
 

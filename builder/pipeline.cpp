@@ -27,6 +27,7 @@
 #include "common/csv.h"
 #include "common/dataset_io.h"
 #include "common/error.h"
+#include "common/features/orb.h"
 #include "common/geodesy.h"
 #include "common/tile_format.h"
 
@@ -42,8 +43,8 @@ constexpr const char* kStitchVersion = "stitch 1";
 constexpr const char* kPoseVersion = "pose 3";
 constexpr const char* kCutoutVersion = "cutouts 1";
 constexpr const char* kCoordVersion = "coordmaps 2";
-constexpr const char* kFeatureVersion = "features 3";  // 3: local normalisation on a reduced image
-constexpr const char* kAirViewVersion = "airviews 3";  // 2: confirmed by neighbouring panoramas; 3: features as "features 3"
+constexpr const char* kFeatureVersion = "features 4";  // the extractor of common/features (its own comparison pattern)
+constexpr const char* kAirViewVersion = "airviews 4";  // confirmed by neighbouring panoramas, features as kFeatureVersion
 constexpr const char* kIndexVersion = "index 1";
 constexpr const char* kTileVersion = "tile 3";  // 2: Cutout.kind; 3: Tile.feature_preprocessing
 constexpr const char* kBuilderVersion = "mavloc-build 0.1";
@@ -251,7 +252,10 @@ struct Model {
 };
 
 fb::DescriptorType TileDescriptorType(FeatureType t) {
-  return t == FeatureType::kAkaze ? fb::DescriptorType::AkazeBinary : fb::DescriptorType::OrbBinary;
+  switch (t) {
+    case FeatureType::kOrb: return fb::DescriptorType::OrbBinary;
+  }
+  return fb::DescriptorType::None;
 }
 
 // ---- global index cache ------------------------------------------------------
@@ -317,8 +321,12 @@ std::string SpecsText(const std::vector<CutoutSpec>& specs) {
 std::string FeatureOptionsText(const DatabaseFeatureOptions& o) {
   std::ostringstream t;
   const FeatureOptions& f = o.features;
-  t << "type=" << FeatureTypeName(f.type) << " levels=" << f.pyramid_levels << " scale=" << f.scale_factor
-    << " fast=" << f.fast_threshold << " edge=" << f.edge_threshold_px << " akaze=" << f.akaze_threshold
+  // The comparison pattern is part of what a descriptor means: a work
+  // directory of another pattern must not be reused.
+  char pattern[24];
+  std::snprintf(pattern, sizeof pattern, "%016llx", static_cast<unsigned long long>(BriefPatternHash()));
+  t << "type=" << FeatureTypeName(f.type) << " pattern=" << pattern << " levels=" << f.pyramid_levels << " scale=" << f.scale_factor
+    << " fast=" << f.fast_threshold << " edge=" << f.edge_threshold_px
     << " clahe=" << FormatDouble(f.contrast_clip) << "/" << f.contrast_tile_px
     << " presmooth=" << FormatDouble(f.presmooth_sigma_px) << " upright=" << f.upright
     << " local_norm=" << FormatDouble(f.local_norm_sigma_px) << "/" << FormatDouble(f.local_norm_floor)

@@ -15,7 +15,7 @@ else()
   set(kind INTERFACE)
 endif()
 target_link_libraries(mavloc_runtime ${kind}
-  mavloc_common opencv_core opencv_imgproc opencv_features2d PkgConfig::LIBV4L2
+  mavloc_common mavloc_features opencv_core opencv_imgproc PkgConfig::LIBV4L2
   PkgConfig::TURBOJPEG PkgConfig::LIBPNG Threads::Threads)
 mavloc_add_programs(runtime mavloc_runtime)
 # The program's shared libraries are checked after every link (top CMakeLists.txt).

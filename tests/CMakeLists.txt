@@ -41,7 +41,7 @@ endfunction()
 mavloc_test(geodesy_test LIBS mavloc_geodesy PROGRAMS mavloc-geo)
 mavloc_test(geo_transform_test LIBS mavloc_builder mavloc_geodesy mavloc_runtime)
 mavloc_test(pnp_test LIBS mavloc_common)
-mavloc_test(ransac_test LIBS mavloc_common)
+mavloc_test(ransac_test LIBS mavloc_alloc_counter mavloc_common)
 mavloc_test(conventions_test LIBS mavloc_synth opencv_calib3d)
 mavloc_test(dataset_io_test LIBS mavloc_synth PROGRAMS mavloc-synth)
 # builder/
@@ -50,16 +50,17 @@ mavloc_test(builder_test LIBS mavloc_synth PROGRAMS mavloc-build
             SLOW "^Pipeline\\.(WorkDirectoryCacheRedoesOnlyWhatChanged|ChangedCachedOutputsAreRebuiltNotReused|BadPanoramasAreRefusedByNameWhileTheOthersBuild)$")
 mavloc_test(refine_test LIBS mavloc_synth PROGRAMS mavloc-synth SLOW "^Refine\\.TinySyntheticWorldMeetsTheIssueTargets$")
 mavloc_test(tile_test LIBS mavloc_builder PROGRAMS mavloc-build mavloc-inspect)
-mavloc_test(features_test LIBS mavloc_builder)
+mavloc_test(features_test LIBS mavloc_alloc_counter mavloc_features opencv_imgcodecs LABELS realdata)
+mavloc_test(view_simulation_test LIBS mavloc_builder)
 # runtime/
-mavloc_test(matcher_test LIBS mavloc_runtime)
+mavloc_test(matcher_test LIBS mavloc_alloc_counter mavloc_runtime)
 mavloc_test(verification_test LIBS mavloc_cli)
-mavloc_test(matcher_realdata_test LIBS mavloc_cli PROGRAMS mavloc-match LABELS realdata)
-mavloc_test(runtime_test LIBS mavloc_builder PROGRAMS mavloc-localize
+mavloc_test(matcher_realdata_test LIBS mavloc_cli opencv_features2d PROGRAMS mavloc-match LABELS realdata)
+mavloc_test(runtime_test LIBS mavloc_alloc_counter mavloc_builder mavloc_runtime PROGRAMS mavloc-localize
             SLOW "^RuntimePipeline\\.RenderedFlightSameOutputInBothThreadModesAndRuns$")
-mavloc_test(tracking_test LIBS mavloc_runtime mavloc_geodesy)
+mavloc_test(tracking_test LIBS mavloc_alloc_counter mavloc_runtime mavloc_geodesy)
 mavloc_test(vertical_test LIBS mavloc_runtime)
-mavloc_test(mavlink_test LIBS mavloc_runtime mavloc_geodesy)
+mavloc_test(mavlink_test LIBS mavloc_alloc_counter mavloc_runtime mavloc_geodesy)
 # hostile input and faults against the built programs
 mavloc_test(faults_test LIBS mavloc_builder mavloc_runtime PROGRAMS mavloc-localize mavloc-eval mavloc-match mavloc-geo)
 # tools/
@@ -68,12 +69,22 @@ mavloc_test(synth_test LIBS mavloc_synth PROGRAMS mavloc-synth
 mavloc_test(eval_test LIBS mavloc_eval PROGRAMS mavloc-eval)
 mavloc_test(eval_plots_test LIBS mavloc_eval PROGRAMS mavloc-eval)
 mavloc_test(seed_baseline_test LIBS mavloc_peers)
+mavloc_test(pattern_learning_test LIBS mavloc_features_tools)
+# The shipped comparison pattern is what its documented command learns.
+add_test(NAME LearnedPatternIsReproducible COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:mavloc-learn-pattern>
+  -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/brief_pattern.inc
+  -P ${CMAKE_CURRENT_SOURCE_DIR}/learned_pattern_check.cmake)
+set_tests_properties(LearnedPatternIsReproducible PROPERTIES LABELS "pattern_learning;realdata;slow" TIMEOUT 900)
 # the whole chain: mavloc-synth, mavloc-build, mavloc-localize, mavloc-eval
-mavloc_test(end_to_end_test LIBS mavloc_synth mavloc_eval
+mavloc_test(end_to_end_test LIBS mavloc_alloc_counter mavloc_synth mavloc_eval
             PROGRAMS mavloc-synth mavloc-build mavloc-localize mavloc-eval SLOW "^EndToEnd\\.")
 # the MAVLink link on the tiny world, decoded by node-mavlink (node_decoder.cmake)
-mavloc_test(mavlink_link_test LIBS mavloc_synth mavloc_eval PROGRAMS mavloc-synth mavloc-build mavloc-localize
+mavloc_test(mavlink_link_test LIBS mavloc_synth mavloc_eval mavloc_runtime PROGRAMS mavloc-synth mavloc-build mavloc-localize
             SLOW "^AutopilotLinkTest\\.")
+
+# The end-to-end test also preloads the allocation counter into mavloc-localize.
+target_compile_definitions(end_to_end_test PRIVATE
+  MAVLOC_ALLOC_COUNTER_LIB="$<TARGET_FILE:mavloc_alloc_counter>")
 
 # Every tests/*_test.cpp is declared above (a forgotten one would not run).
 file(GLOB MAVLOC_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)

@@ -3,12 +3,10 @@
 // other-place ratio test, deadlines and bad input, and no heap allocation
 // per call (of the matcher and the verifier).
 #include <algorithm>
-#include <atomic>
 #include <bitset>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
-#include <new>
 #include <random>
 #include <stdexcept>
 #include <string>
@@ -18,41 +16,9 @@
 
 #include "runtime/matcher.h"
 #include "runtime/verification.h"
+#include "tests/support/alloc_counter.h"
 #include "tests/test_util.h"
 
-// ---- heap allocation counter: this binary replaces the global operator new
-// (malloc-based, so free in operator delete matches; GCC cannot see that).
-// Not under AddressSanitizer, which owns operator new/delete itself and
-// reports the mix as alloc-dealloc-mismatch: the count test is skipped there.
-#if defined(__SANITIZE_ADDRESS__)
-#define MAVLOC_COUNT_ALLOCATIONS 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-#define MAVLOC_COUNT_ALLOCATIONS 0
-#endif
-#endif
-#ifndef MAVLOC_COUNT_ALLOCATIONS
-#define MAVLOC_COUNT_ALLOCATIONS 1
-#endif
-
-namespace {
-std::atomic<bool> g_count_allocations{false};
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-#if MAVLOC_COUNT_ALLOCATIONS
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-void* operator new(std::size_t size) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) { return operator new(size); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-#endif
 
 namespace mavloc {
 namespace {
@@ -249,7 +215,7 @@ TEST(Matcher, DeadlineAndBadInput) {
 // ---- no heap allocation in steady state ----------------------------------------
 
 TEST(Matcher, NoHeapAllocationPerCall) {
-  if (!MAVLOC_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting is off under AddressSanitizer";
+  if (!alloc_counter::Available()) GTEST_SKIP() << "allocation counting is off (AddressSanitizer owns malloc)";
   std::mt19937_64 rng(testing::TestSeed(kSeed));
   const int nq = 1000, ndb = 4000, cutouts = 8;
   std::vector<uint8_t> q = RandomDescriptors(nq, 64, &rng), db = RandomDescriptors(ndb * cutouts, 64, &rng);
@@ -278,12 +244,10 @@ TEST(Matcher, NoHeapAllocationPerCall) {
   // Warm-up, then count.
   matcher.Match(q.data(), nq, 64, spans.data(), cutouts, out.data(), 8192);
   verifier.Verify(pm.data(), static_cast<int>(pm.size()), keep.data());
-  g_allocations = 0;
-  g_count_allocations = true;
+  alloc_counter::Start();
   const MatchReport rep = matcher.Match(q.data(), nq, 64, spans.data(), cutouts, out.data(), 8192);
   const VerifyReport vrep = verifier.Verify(pm.data(), static_cast<int>(pm.size()), keep.data());
-  g_count_allocations = false;
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(alloc_counter::Stop(), 0);
   EXPECT_EQ(rep.status, MatchStatus::kOk);
   EXPECT_GT(rep.matches, 100);
   EXPECT_EQ(vrep.status, VerifyStatus::kOk);

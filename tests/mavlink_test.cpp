@@ -37,7 +37,7 @@
 #include "tests/test_util.h"
 
 // The counting allocator of this test binary (replaces global operator new).
-#include "common/counting_allocator.h"
+#include "tests/support/alloc_counter.h"
 
 namespace mavloc::mavlink {
 namespace {
@@ -897,6 +897,7 @@ PoseRecord RecordAt(long long k, const Vec3& position, const Geodesy& geodesy) {
 }
 
 TEST(MavlinkPublisher, OdometryFromPosesWithoutAllocating) {
+  if (!alloc_counter::Available()) GTEST_SKIP() << "allocation counting is off (AddressSanitizer owns malloc)";
   const Geodesy geodesy(kCrsLv03);
   const GeodesyWorldConversion conversion(geodesy);
   LoopbackPeer autopilot;
@@ -909,13 +910,13 @@ TEST(MavlinkPublisher, OdometryFromPosesWithoutAllocating) {
   records[40].world_from_cam.position += Vec3(50, 0, 0);  // a jump: the reset counter rises
   PreparedFrame frame(16);
   for (int k = 0; k < 60; ++k) {
-    if (k == 5) counting_allocator::Start();
+    if (k == 5) alloc_counter::Start();
     frame.frame_id = k;
     frame.t_s = records[static_cast<size_t>(k)].t_s;
     frame.captured = SteadyClock::now();
     publisher.Publish(frame, records[static_cast<size_t>(k)], nullptr);
   }
-  const long long allocations = counting_allocator::Stop();
+  const long long allocations = alloc_counter::Stop();
   EXPECT_EQ(allocations, 0);
   std::vector<Sent> got;
   autopilot.Receive(1000, &got);

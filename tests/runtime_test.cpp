@@ -38,10 +38,8 @@
 #include "runtime/pipeline.h"
 #include "runtime/poses_sink.h"
 #include "runtime/profile.h"
+#include "tests/support/alloc_counter.h"
 #include "tests/test_util.h"
-
-// The counting allocator of this test binary (replaces global operator new).
-#include "common/counting_allocator.h"
 
 namespace mavloc {
 namespace {
@@ -757,10 +755,10 @@ TEST(RuntimeLocalizer, ZeroAllocationsFromMatchingToOutputInSteadyState) {
   }
   EXPECT_GE(ok_warm, kFrames * 9 / 10) << "the steady state must exercise pose, covariance and output";
   // The counter itself works (else zero would prove nothing).
-  counting_allocator::Start();
+  alloc_counter::Start();
   { std::vector<int> probe(100); probe[0] = 1; }
-  ASSERT_EQ(counting_allocator::Stop(), 1);
-  counting_allocator::Start();
+  ASSERT_GE(alloc_counter::Stop(), 1);
+  alloc_counter::Start();
   int ok = 0;
   for (int pass = 0; pass < 3; ++pass)
     for (int i = 0; i < kFrames; ++i) {
@@ -768,7 +766,7 @@ TEST(RuntimeLocalizer, ZeroAllocationsFromMatchingToOutputInSteadyState) {
       sink.Write(record);
       ok += record.status == PoseStatus::kOk;
     }
-  const long long steady_allocations = counting_allocator::Stop();
+  const long long steady_allocations = alloc_counter::Stop();
   EXPECT_EQ(steady_allocations, 0) << "heap allocations in " << 3 * kFrames << " steady-state frames";
   EXPECT_GE(ok, 3 * kFrames * 9 / 10);
   sink.Close();

@@ -475,6 +475,7 @@ TEST(TileRefusal, OtherSchemaOrFormatVersionNamesBothVersions) {
   WriteTile(dir.File("good.mavdb"), RandomContent(3));
   const std::string bytes = ReadBytes(dir.File("good.mavdb"));
   const std::string f = dir.File("v.mavdb");
+  // The previous version (tiles of another descriptor pattern) among them.
   for (uint32_t version : {kTileSchemaVersion - 1, kTileSchemaVersion + 1, uint32_t{0}, uint32_t{1000}}) {
     std::string b = bytes;
     TileHeader h;

@@ -37,29 +37,36 @@ std::vector<std::string> QuatFields(const Mat3& r) {
   return {FormatFixed(q.w(), 9), FormatFixed(q.x(), 9), FormatFixed(q.y(), 9), FormatFixed(q.z(), 9)};
 }
 
+// An opencv-matrix of rows x cols numbers (any shape with that many), read
+// field by field: OpenCV's own reader allocates whatever rows x cols the
+// file claims before it looks at the data (a fuzzed "rows" asked for 48 GB).
 cv::Mat ReadMatrix(const cv::FileStorage& fs, const std::string& path, const char* key, int rows, int cols,
                    bool required) {
-  cv::FileNode node = fs[key];
+  const cv::FileNode node = fs[key];
   if (node.empty()) {
     if (required) throw InputError(path, std::string("missing key '") + key + "'");
     return {};
   }
-  cv::Mat m;
-  try {
-    node >> m;
-  } catch (const cv::Exception&) {
-    throw InputError(path, std::string("key '") + key + "' is not an opencv-matrix");
+  const std::string what = std::string("key '") + key + "'";
+  if (!node.isMap()) throw InputError(path, what + " is not an opencv-matrix");
+  const cv::FileNode r = node["rows"], c = node["cols"], data = node["data"];
+  if (!r.isInt() || !c.isInt() || !data.isSeq()) throw InputError(path, what + " is not an opencv-matrix");
+  const int file_rows = static_cast<int>(r), file_cols = static_cast<int>(c);
+  if (file_rows < 1 || file_cols < 1 || file_rows > rows * cols || file_cols > rows * cols ||
+      file_rows * file_cols != rows * cols)
+    throw InputError(path, what + " must be " + std::to_string(rows) + "x" + std::to_string(cols) + ", is " +
+                               std::to_string(file_rows) + "x" + std::to_string(file_cols));
+  if (data.size() != static_cast<size_t>(rows * cols))
+    throw InputError(path, what + " has " + std::to_string(data.size()) + " values, expected " +
+                               std::to_string(rows * cols));
+  cv::Mat m(rows, cols, CV_64F);
+  for (int i = 0; i < rows * cols; ++i) {
+    const cv::FileNode v = data[i];
+    if (!v.isReal() && !v.isInt()) throw InputError(path, what + " holds a value that is not a number");
+    const double x = static_cast<double>(v);
+    if (!std::isfinite(x)) throw InputError(path, what + " holds a non-finite value");
+    m.at<double>(i / cols, i % cols) = x;
   }
-  if (m.empty()) throw InputError(path, std::string("key '") + key + "' is not an opencv-matrix");
-  if (m.rows * m.cols != rows * cols)
-    throw InputError(path, std::string("key '") + key + "' must be " + std::to_string(rows) + "x" +
-                               std::to_string(cols) + ", is " + std::to_string(m.rows) + "x" + std::to_string(m.cols));
-  m.convertTo(m, CV_64F);
-  m = m.reshape(1, rows);
-  for (int i = 0; i < rows; ++i)
-    for (int j = 0; j < cols; ++j)
-      if (!std::isfinite(m.at<double>(i, j)))
-        throw InputError(path, std::string("key '") + key + "' holds a non-finite value");
   return m;
 }
 

@@ -5,7 +5,9 @@
 # sanitizer report fatal. Arguments go to ctest:
 #   tools/sanitize.sh              the whole suite
 #   tools/sanitize.sh -LE slow     the quick part
-# MAVLOC_SANITIZE_JOBS sets the build and ctest parallelism (default 2).
+# MAVLOC_SANITIZE_JOBS sets the build and ctest parallelism (default 2);
+# MAVLOC_SANITIZE_TESTS="faults_test mavlink_test ..." builds and runs only
+# those test programs (and the fuzz replays).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 JOBS="${MAVLOC_SANITIZE_JOBS:-2}"
@@ -18,7 +20,13 @@ if [ ! -f "$BUILD_DIR/CMakeCache.txt" ]; then
 fi
 # Every tests/<area>_test.cpp binary (each depends on the programs it runs)
 # and the fuzz replays.
-mapfile -t TARGETS < <(grep -o '^mavloc_test([a-z_]*' tests/CMakeLists.txt | sed 's/mavloc_test(//')
+if [ -n "${MAVLOC_SANITIZE_TESTS:-}" ]; then
+  read -r -a TARGETS <<<"$MAVLOC_SANITIZE_TESTS"
+else
+  mapfile -t TARGETS < <(grep -o '^mavloc_test([a-z_]*' tests/CMakeLists.txt | sed 's/mavloc_test(//')
+fi
+# ctest runs the tests of the programs built (and the replays).
+LABELS=$(printf '%s\n' "${TARGETS[@]}" | sed 's/_test$//' | paste -sd'|')
 for t in tile_reader csv yaml image_decoder mavlink; do TARGETS+=("replay_$t"); done
 start=$(date +%s)
 cmake --build "$BUILD_DIR" -j "$JOBS" --target "${TARGETS[@]}" >"$BUILD_DIR/build.log" 2>&1 \
@@ -30,6 +38,6 @@ export UBSAN_OPTIONS="${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1}"
 start=$(date +%s)
 cd "$BUILD_DIR"
 status=0
-ctest --output-on-failure -j "$JOBS" "$@" || status=$?
+ctest --output-on-failure -j "$JOBS" -L "^(${LABELS}|fuzz)$" "$@" || status=$?
 echo "sanitize: ctest in $(( $(date +%s) - start )) s"
 exit $status

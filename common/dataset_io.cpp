@@ -87,6 +87,8 @@ cv::FileStorage OpenStorage(const std::string& path) {
     fs.open(path, cv::FileStorage::READ);
   } catch (const cv::Exception& e) {
     throw InputError(path, std::string("not valid YAML/JSON: ") + e.err);
+  } catch (const std::exception& e) {  // OpenCV's parser also fails with std::length_error (found by fuzzing)
+    throw InputError(path, std::string("not valid YAML/JSON (") + e.what() + ")");
   }
   if (!fs.isOpened()) throw InputError(path, "not valid YAML/JSON");
   // A root that is no mapping (a list, a scalar) makes every key lookup an

@@ -203,6 +203,8 @@ RuntimeProfile RuntimeProfile::Load(const std::string& path) {
     fs.open(path, cv::FileStorage::READ | cv::FileStorage::FORMAT_YAML);
   } catch (const cv::Exception& e) {
     throw InputError(path, std::string("not valid YAML: ") + e.err);
+  } catch (const std::exception& e) {  // OpenCV's parser also fails with std::length_error (found by fuzzing)
+    throw InputError(path, std::string("not valid YAML (") + e.what() + ")");
   }
   if (!fs.isOpened()) throw InputError(path, "not valid YAML");
   // A root that is no mapping makes every key lookup an OpenCV assertion.

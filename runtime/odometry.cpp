@@ -273,6 +273,7 @@ TrackingStage::TrackingStage(const RuntimeProfile& profile, const CameraInfo& ca
       use_vertical_(profile.tracker_vertical),
       vo_vertical_(profile.vo_vertical),
       fix_tilt_sigma_rad_(DegToRad(profile.fix_tilt_sigma_deg)),
+      min_inliers_(profile.min_inliers),
       undistorted_(undistorted),
       nominal_up_in_cam_((WorldFromBody(YawPitchRoll{}) * camera.body_from_cam).transpose() * Vec3::UnitZ()),
       geo_transform_(geo_transform),
@@ -357,12 +358,15 @@ void TrackingStage::UpdateAndWriteRecord(const PreparedFrame& frame, PoseRecord*
   if (use_vertical_ && last_vertical_.valid)
     last_vertical_applied_ = tracker_.UpdateVertical(last_vertical_.up_in_cam, last_vertical_.covariance);
   last_had_fix_ = record->status == PoseStatus::kOk && record->source == PoseSource::kGlobal && record->has_pose;
-  // The tilt check while tracking only: there a refused fix leaves the
-  // frame its tracked pose; before a track exists the fix is the frame's
-  // only pose, and a tilted first fix is corrected by the vanishing point
-  // once the track runs (checking those too left tiny's frame 4, a fix
-  // 5 deg off in tilt, without any pose; zurich: one gross frame fewer).
-  if (last_had_fix_ && fix_tilt_sigma_rad_ > 0 && last_vertical_.valid && tracker_.tracking() &&
+  // The tilt check while tracking: a refused fix leaves the frame its
+  // tracked pose. Before a track exists a refused fix leaves the frame
+  // without any pose, and the vanishing point of one frame is wrong now and
+  // then, so there only a weak fix (fewer than twice min_inliers) is
+  // checked: tiny's first fix, 13-16 inliers, 10 deg off in tilt, is
+  // refused; its frame 4, 42 inliers and 1.5 deg off, which the vanishing
+  // point contradicted, is kept.
+  const bool weak_fix = record->inliers < 2 * min_inliers_;
+  if (last_had_fix_ && fix_tilt_sigma_rad_ > 0 && last_vertical_.valid && (tracker_.tracking() || weak_fix) &&
       !FixTiltAgreesWithVertical(record->world_from_cam, record->covariance(3, 3), last_vertical_,
                                  fix_tilt_sigma_rad_)) {
     record->status = PoseStatus::kImplausible;  // rewritten below with the tracked pose

@@ -181,6 +181,7 @@ class TrackingStage {
   bool use_vertical_ = false;     // profile tracker_vertical: the tracker's tilt update
   bool vo_vertical_ = false;      // profile vo_vertical: the VO's rotation constrained
   double fix_tilt_sigma_rad_ = 0; // profile fix_tilt_sigma_deg: the fix-versus-vanishing-point tilt check (0: off)
+  int min_inliers_;  // the profile's: a fix below twice it is weak
   PinholeCamera undistorted_;
   Vec3 nominal_up_in_cam_;        // a level body: the search's centre without anything better
   VerticalEstimator vertical_;

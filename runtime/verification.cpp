@@ -7,22 +7,13 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 
+#include "common/ransac.h"
+
 namespace mavloc {
 
 namespace {
 
 using Mat3 = Eigen::Matrix3d;
-
-// splitmix64: a tiny deterministic generator, state passed explicitly.
-inline uint64_t NextRandom(uint64_t* state) {
-  uint64_t z = (*state += 0x9e3779b97f4a7c15ull);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-  return z ^ (z >> 31);
-}
-inline int RandomIndex(uint64_t* state, int n) {
-  return static_cast<int>(NextRandom(state) % static_cast<uint64_t>(n));
-}
 
 // Similarity that moves the centroid to 0 and the mean distance to sqrt(2).
 struct Normaliser {
@@ -89,6 +80,98 @@ inline void InsertNearest(float d, int32_t j, float* dist, int32_t* idx, int k) 
   idx[p] = j;
 }
 
+// The homography b_from_a of the alive matches, as an estimator of
+// common/ransac.h: 4-point DLT samples and least-squares refits, both on
+// coordinates normalised per image (Hartley's conditioning).
+class HomographyEstimator {
+ public:
+  using Model = Mat3;
+  static constexpr int kSampleSize = 4;
+  static constexpr int kMaxModels = 1;
+
+  HomographyEstimator(const PointMatch* matches, const int32_t* alive_index, int n)
+      : m_(matches), index_(alive_index), n_(n) {
+    na_ = NormaliserOf(&PointMatch::xa, &PointMatch::ya);
+    nb_ = NormaliserOf(&PointMatch::xb, &PointMatch::yb);
+    ta_ = na_.Matrix();
+    tb_inv_ = nb_.Matrix().inverse();
+  }
+
+  int NumData() const { return n_; }
+
+  int SolveMinimal(const int* sample, Model* models) const {
+    double xa[4], ya[4], xb[4], yb[4];
+    for (int k = 0; k < 4; ++k) Normalised(sample[k], &xa[k], &ya[k], &xb[k], &yb[k]);
+    if (!WellSpread(xa, ya) || !WellSpread(xb, yb)) return 0;
+    Mat3 hn;
+    if (!Homography4(xa, ya, xb, yb, &hn)) return 0;
+    return Denormalise(hn, &models[0]) ? 1 : 0;
+  }
+
+  double SquaredError(const Model& h, int i) const { return TransferError2(h, At(i)); }
+
+  // Least-squares DLT on the given matches.
+  bool Refine(const int* inliers, int count, Model* h) const {
+    if (count < 4) return false;
+    Eigen::Matrix<double, 9, 9> ata = Eigen::Matrix<double, 9, 9>::Zero();
+    Eigen::Matrix<double, 9, 1> r1, r2;
+    for (int k = 0; k < count; ++k) {
+      double x, y, u, v;
+      Normalised(inliers[k], &x, &y, &u, &v);
+      r1 << x, y, 1, 0, 0, 0, -u * x, -u * y, -u;
+      r2 << 0, 0, 0, x, y, 1, -v * x, -v * y, -v;
+      ata.noalias() += r1 * r1.transpose();
+      ata.noalias() += r2 * r2.transpose();
+    }
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 9, 9>> eig(ata);
+    if (eig.info() != Eigen::Success) return false;
+    const Eigen::Matrix<double, 9, 1> hv = eig.eigenvectors().col(0);
+    Mat3 hn;
+    hn << hv(0), hv(1), hv(2), hv(3), hv(4), hv(5), hv(6), hv(7), hv(8);
+    return Denormalise(hn, h);
+  }
+
+ private:
+  const PointMatch& At(int i) const { return m_[index_[i]]; }
+
+  Normaliser NormaliserOf(float PointMatch::*x, float PointMatch::*y) const {
+    Normaliser nz;
+    double sx = 0, sy = 0;
+    for (int i = 0; i < n_; ++i) {
+      sx += At(i).*x;
+      sy += At(i).*y;
+    }
+    nz.tx = sx / n_;
+    nz.ty = sy / n_;
+    double r = 0;
+    for (int i = 0; i < n_; ++i) r += std::hypot(At(i).*x - nz.tx, At(i).*y - nz.ty);
+    nz.s = std::sqrt(2.0) / std::max(r / n_, 1e-9);
+    return nz;
+  }
+
+  void Normalised(int i, double* xa, double* ya, double* xb, double* yb) const {
+    const PointMatch& p = At(i);
+    *xa = na_.s * (p.xa - na_.tx);
+    *ya = na_.s * (p.ya - na_.ty);
+    *xb = nb_.s * (p.xb - nb_.tx);
+    *yb = nb_.s * (p.yb - nb_.ty);
+  }
+
+  // Pixel homography from a normalised one, scaled to h33 = 1.
+  bool Denormalise(const Mat3& hn, Mat3* h) const {
+    Mat3 hp = tb_inv_ * hn * ta_;
+    if (!hp.allFinite() || std::abs(hp(2, 2)) < 1e-15) return false;
+    *h = hp / hp(2, 2);
+    return true;
+  }
+
+  const PointMatch* m_;
+  const int32_t* index_;
+  int n_;
+  Normaliser na_, nb_;
+  Mat3 ta_, tb_inv_;
+};
+
 }  // namespace
 
 const char* VerifyStatusName(VerifyStatus status) {
@@ -126,7 +209,13 @@ Verifier::Verifier(const VerificationOptions& options) : options_(options) {
   neighbours_b_.resize(n * k);
   neighbour_dist_.resize(2 * k);
   inlier_.resize(n);
-  best_inlier_.resize(n);
+  ransac_index_.resize(n);
+  ransac_options_.max_error = options.homography_threshold_px;
+  ransac_options_.confidence = options.ransac_confidence;
+  ransac_options_.max_iterations = options.ransac_max_iterations;
+  ransac_options_.min_iterations = std::min(10, options.ransac_max_iterations);
+  ransac_options_.deadline_check_every = 32;
+  ransac_options_.max_lo_steps = 4;
 }
 
 void Verifier::NeighbourhoodPass(const PointMatch* m, int count, int min_shared) {
@@ -162,137 +251,25 @@ void Verifier::NeighbourhoodPass(const PointMatch* m, int count, int min_shared)
     alive_[static_cast<size_t>(alive_index_[static_cast<size_t>(a)])] = next_alive_[static_cast<size_t>(a)];
 }
 
-bool Verifier::Ransac(const PointMatch* m, int count, VerifyReport* report,
-                      std::chrono::steady_clock::time_point deadline) {
+bool Verifier::HomographyRansac(const PointMatch* m, int count, VerifyReport* report,
+                              std::chrono::steady_clock::time_point deadline) {
   int n = 0;
   for (int i = 0; i < count; ++i)
     if (alive_[static_cast<size_t>(i)]) alive_index_[static_cast<size_t>(n++)] = i;
   if (n < std::max(4, options_.min_inliers)) return true;
-
-  // Normalisers of both point sets (conditioning of the DLT).
-  Normaliser na, nb;
-  double sxa = 0, sya = 0, sxb = 0, syb = 0;
-  for (int a = 0; a < n; ++a) {
-    const PointMatch& p = m[alive_index_[static_cast<size_t>(a)]];
-    sxa += p.xa; sya += p.ya; sxb += p.xb; syb += p.yb;
-  }
-  na.tx = sxa / n; na.ty = sya / n; nb.tx = sxb / n; nb.ty = syb / n;
-  double ra = 0, rb = 0;
-  for (int a = 0; a < n; ++a) {
-    const PointMatch& p = m[alive_index_[static_cast<size_t>(a)]];
-    ra += std::hypot(p.xa - na.tx, p.ya - na.ty);
-    rb += std::hypot(p.xb - nb.tx, p.yb - nb.ty);
-  }
-  na.s = std::sqrt(2.0) / std::max(ra / n, 1e-9);
-  nb.s = std::sqrt(2.0) / std::max(rb / n, 1e-9);
-  const Mat3 ta = na.Matrix();
-  const Mat3 tb_inv = nb.Matrix().inverse();
-  const double thr2 = options_.homography_threshold_px * options_.homography_threshold_px;
-
-  // Scores H: marks inlier_ over the alive matches, returns the count.
-  auto score = [&](const Mat3& h) {
-    int inliers = 0;
-    for (int a = 0; a < n; ++a) {
-      const bool in = TransferError2(h, m[alive_index_[static_cast<size_t>(a)]]) < thr2;
-      inlier_[static_cast<size_t>(a)] = in ? 1 : 0;
-      inliers += in ? 1 : 0;
-    }
-    return inliers;
-  };
-  // Least-squares DLT on the current inlier_ set, in normalised coordinates.
-  auto refit = [&](Mat3* h) {
-    Eigen::Matrix<double, 9, 9> ata = Eigen::Matrix<double, 9, 9>::Zero();
-    Eigen::Matrix<double, 9, 1> r1, r2;
-    int used = 0;
-    for (int a = 0; a < n; ++a) {
-      if (!inlier_[static_cast<size_t>(a)]) continue;
-      const PointMatch& p = m[alive_index_[static_cast<size_t>(a)]];
-      const double x = na.s * (p.xa - na.tx), y = na.s * (p.ya - na.ty);
-      const double u = nb.s * (p.xb - nb.tx), v = nb.s * (p.yb - nb.ty);
-      r1 << x, y, 1, 0, 0, 0, -u * x, -u * y, -u;
-      r2 << 0, 0, 0, x, y, 1, -v * x, -v * y, -v;
-      ata.noalias() += r1 * r1.transpose();
-      ata.noalias() += r2 * r2.transpose();
-      ++used;
-    }
-    if (used < 4) return false;
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 9, 9>> eig(ata);
-    if (eig.info() != Eigen::Success) return false;
-    Eigen::Matrix<double, 9, 1> hv = eig.eigenvectors().col(0);
-    Mat3 hn;
-    hn << hv(0), hv(1), hv(2), hv(3), hv(4), hv(5), hv(6), hv(7), hv(8);
-    Mat3 hp = tb_inv * hn * ta;
-    if (!hp.allFinite() || std::abs(hp(2, 2)) < 1e-15) return false;
-    hp /= hp(2, 2);
-    *h = hp;
-    return true;
-  };
-
+  HomographyEstimator estimator(m, alive_index_.data(), n);
   uint64_t rng = options_.seed;
-  int best_count = 0;
-  Mat3 best_h = Mat3::Identity();
-  int needed = options_.ransac_max_iterations;
-  int it = 0;
-  double xa[4], ya[4], xb[4], yb[4];
-  for (; it < needed; ++it) {
-    if ((it & 31) == 0 && std::chrono::steady_clock::now() > deadline) {
-      report->ransac_iterations = it;
-      return false;
-    }
-    int s[4];
-    for (int k = 0; k < 4; ++k) {
-      bool fresh;
-      do {
-        s[k] = RandomIndex(&rng, n);
-        fresh = true;
-        for (int q = 0; q < k; ++q) fresh = fresh && s[q] != s[k];
-      } while (!fresh);
-      const PointMatch& p = m[alive_index_[static_cast<size_t>(s[k])]];
-      xa[k] = na.s * (p.xa - na.tx); ya[k] = na.s * (p.ya - na.ty);
-      xb[k] = nb.s * (p.xb - nb.tx); yb[k] = nb.s * (p.yb - nb.ty);
-    }
-    if (!WellSpread(xa, ya) || !WellSpread(xb, yb)) continue;
-    Mat3 hn;
-    if (!Homography4(xa, ya, xb, yb, &hn)) continue;
-    Mat3 h = tb_inv * hn * ta;
-    if (!h.allFinite() || std::abs(h(2, 2)) < 1e-15) continue;
-    h /= h(2, 2);
-    int c = score(h);
-    if (c <= best_count) continue;
-    // Local optimisation: least squares on the inliers, repeated while it helps.
-    for (int lo = 0; lo < 4 && c >= 8; ++lo) {
-      Mat3 hr;
-      if (!refit(&hr)) break;
-      std::copy_n(inlier_.begin(), n, best_inlier_.begin());  // keep the set that hr came from
-      const int cr = score(hr);
-      if (cr <= c) {
-        std::copy_n(best_inlier_.begin(), n, inlier_.begin());
-        break;
-      }
-      c = cr;
-      h = hr;
-    }
-    best_count = c;
-    best_h = h;
-    std::copy_n(inlier_.begin(), n, best_inlier_.begin());
-    const double w = static_cast<double>(best_count) / n;
-    const double p_fail = 1.0 - std::pow(w, 4);
-    if (p_fail <= 1e-12) {
-      needed = it + 1;
-    } else {
-      const double k = std::log(1.0 - options_.ransac_confidence) / std::log(p_fail);
-      needed = static_cast<int>(std::min<double>(options_.ransac_max_iterations, std::ceil(k)));
-    }
+  const RansacReport<Mat3> r = mavloc::Ransac(estimator, ransac_options_, deadline, rng, ransac_index_.data(),
+                                              inlier_.data());
+  report->ransac_iterations = r.iterations;
+  if (r.termination == RansacTermination::kDeadline) return false;
+  const bool found = r.success && r.num_inliers >= options_.min_inliers;
+  if (found) {
+    report->has_homography = true;
+    report->b_from_a = r.model;
   }
-  report->ransac_iterations = it;
-  if (best_count < options_.min_inliers) {
-    for (int a = 0; a < n; ++a) alive_[static_cast<size_t>(alive_index_[static_cast<size_t>(a)])] = 0;
-    return true;
-  }
-  report->has_homography = true;
-  report->b_from_a = best_h;
   for (int a = 0; a < n; ++a)
-    alive_[static_cast<size_t>(alive_index_[static_cast<size_t>(a)])] = best_inlier_[static_cast<size_t>(a)];
+    alive_[static_cast<size_t>(alive_index_[static_cast<size_t>(a)])] = found ? inlier_[static_cast<size_t>(a)] : 0;
   return true;
 }
 
@@ -320,7 +297,7 @@ VerifyReport Verifier::Verify(const PointMatch* matches, int count, uint8_t* kee
     NeighbourhoodPass(matches, count, options_.min_shared_second);
   }
   for (int i = 0; i < count; ++i) report.after_neighbourhood += alive_[static_cast<size_t>(i)];
-  if (options_.homography_check && !Ransac(matches, count, &report, deadline)) {
+  if (options_.homography_check && !HomographyRansac(matches, count, &report, deadline)) {
     report.status = VerifyStatus::kOverBudget;
     std::fill_n(keep, count, 0);
     return report;

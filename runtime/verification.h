@@ -12,7 +12,7 @@
 //     keypoints keep the scale of their simulated view) and strong affine
 //     change; run twice, the second pass on the survivors of the first.
 //  2. A homography RANSAC with local optimisation (normalised 4-point DLT,
-//     Hartley & Zisserman ch. 4; LO-RANSAC, Chum, Matas, Kittler 2003):
+//     Hartley & Zisserman ch. 4; the project's LO-RANSAC, common/ransac.h):
 //     keeps the largest planar-consistent set. A cutout showing several
 //     facades is only piecewise planar: use a loose threshold there (the PnP
 //     RANSAC after it is exact) or switch the stage off.
@@ -24,6 +24,8 @@
 #include <vector>
 
 #include <Eigen/Core>
+
+#include "common/ransac.h"
 
 namespace mavloc {
 
@@ -79,9 +81,9 @@ class Verifier {
  private:
   // Marks alive[i] = 0 for matches sharing fewer than min_shared neighbours.
   void NeighbourhoodPass(const PointMatch* matches, int count, int min_shared);
-  // RANSAC over the alive matches; false on deadline.
-  bool Ransac(const PointMatch* matches, int count, VerifyReport* report,
-              std::chrono::steady_clock::time_point deadline);
+  // Homography RANSAC over the alive matches; false on deadline.
+  bool HomographyRansac(const PointMatch* matches, int count, VerifyReport* report,
+                        std::chrono::steady_clock::time_point deadline);
 
   VerificationOptions options_;
   std::vector<int32_t> alive_index_;   // indices of alive matches
@@ -90,8 +92,9 @@ class Verifier {
   std::vector<int32_t> neighbours_a_;  // max_matches * K
   std::vector<int32_t> neighbours_b_;
   std::vector<float> neighbour_dist_;  // K scratch
-  std::vector<uint8_t> inlier_;
-  std::vector<uint8_t> best_inlier_;
+  std::vector<uint8_t> inlier_;        // RANSAC's inlier mask over the alive matches
+  std::vector<int> ransac_index_;      // RANSAC's index scratch
+  RansacOptions ransac_options_;
 };
 
 }  // namespace mavloc

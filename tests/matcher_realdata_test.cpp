@@ -227,8 +227,9 @@ TEST(MatcherRealData, HerzJesusObliqueVsHeadOn) {
   EXPECT_LT(sift_correct, 10);
   EXPECT_LT(static_cast<double>(sift_correct), 0.2 * static_cast<double>(sift.a.size()));
   // Plain ORB (the two photographs were taken minutes apart, in the same
-  // light) and upright ORB with presmoothing. Measured: plain 34 verified,
-  // 21 correct; upright 35 verified, 23 correct; SIFT 77 with 2 correct (3%).
+  // light) and upright ORB with presmoothing. Measured over the eight seeds:
+  // plain 31-39 verified, 20-27 correct; upright 38-47 verified, 26-35
+  // correct; SIFT 77 with 2 correct (3%).
   // The tile default's contrast normalisation (CLAHE 40, local norm 8),
   // chosen for the lighting change between panorama and flight, verifies
   // none here (131 raw, 4 correct): it amplifies stone texture that the
@@ -236,6 +237,9 @@ TEST(MatcherRealData, HerzJesusObliqueVsHeadOn) {
   // Bounds leave room for OpenCV version differences; the correct-within-3-px
   // count is also limited by the facade's relief (pilasters, recessed
   // windows are off the plane and count as wrong).
+  // The verification's RANSAC draws its samples from a seed, and on a pair
+  // with this few correct matches one draw may keep a wrong plane: the
+  // bounds are on the sum over eight seeds (and each seed has a floor).
   for (const bool plain : {false, true}) {
     SCOPED_TRACE(plain ? "plain ORB" : "upright ORB, presmoothed");
     PairMatchOptions options = RotationInvariantOptions();
@@ -243,14 +247,20 @@ TEST(MatcherRealData, HerzJesusObliqueVsHeadOn) {
       options.features.upright = true;
       options.features.presmooth_sigma_px = 1;
     }
-    const PairMatchResult r = MatchImagePair(hj.image[0], hj.image[7], options);
-    const int ours_correct = CountCorrect(r.verified, a_from_b);
-    const int raw_correct = CountCorrect(r.raw, a_from_b);
-    std::printf("%s: %zu raw (%d correct), %zu verified (%d correct)\n", plain ? "plain" : "upright", r.raw.size(),
-                raw_correct, r.verified.size(), ours_correct);
-    EXPECT_GE(ours_correct, 15);
-    EXPECT_GE(static_cast<double>(ours_correct), 0.6 * static_cast<double>(r.verified.size()));
-    EXPECT_GT(ours_correct, 2 * sift_correct);
+    int verified = 0, correct = 0;
+    for (uint64_t seed = 1; seed <= 8; ++seed) {
+      options.verification.seed = seed;
+      const PairMatchResult r = MatchImagePair(hj.image[0], hj.image[7], options);
+      const int ours_correct = CountCorrect(r.verified, a_from_b);
+      std::printf("%s, seed %d: %zu raw (%d correct), %zu verified (%d correct)\n", plain ? "plain" : "upright",
+                  static_cast<int>(seed), r.raw.size(), CountCorrect(r.raw, a_from_b), r.verified.size(), ours_correct);
+      EXPECT_GE(ours_correct, 10) << "seed " << seed;
+      verified += static_cast<int>(r.verified.size());
+      correct += ours_correct;
+    }
+    EXPECT_GE(correct, 8 * 15);
+    EXPECT_GE(static_cast<double>(correct), 0.6 * verified);
+    EXPECT_GT(correct, 8 * 2 * sift_correct);
   }
 }
 

@@ -36,7 +36,7 @@
 #include "tools/geodesy_world_conversion.h"
 #include "tests/test_util.h"
 
-// The counting allocator of this test binary (replaces global operator new).
+// The heap allocation counter (every C allocation function of the process).
 #include "tests/support/alloc_counter.h"
 
 namespace mavloc::mavlink {

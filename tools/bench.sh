@@ -129,7 +129,8 @@ the historical anchor.
   (\`total\` is capture to row); throughput and mean process CPU ms per
   frame; statuses and global / tracked fixes; tile load time with and
   without the payload checksum (warm page cache); heap allocations per frame
-  in steady state, counted by a global \`operator new\` in the bench binary,
+  in steady state, counted by the allocation counter (tests/support/alloc_counter.h,
+  linked into the bench binary: every malloc of the process),
   separately for capture (decode), the front end (undistort + features), the
   solver (\`Localizer::Solve\`, candidates to output, the zero-allocation set
   of docs/design.md#hot-loop) and odometry + tracking; resident memory; with
@@ -180,9 +181,8 @@ the historical anchor.
   else the portable one, all giving the same matches bit for bit
   (\`match_kernel\`, docs/matcher.md); ARM boards run the portable one (no
   NEON kernel: issue 23).
-- **Allocations**: the solver and odometry + tracking rows must be 0.00;
-  capture (JPEG decode) and the front end (undistort, OpenCV's ORB and
-  pyramid) still allocate every frame (issue 19).
+- **Allocations**: every row must be 0.00; the JPEG decoder's own
+  per-image allocations (TurboJPEG) are counted apart (docs/runtime.md#memory).
 - **The seed pipeline** is the seed's method with stock OpenCV (ASIFT,
   FLANN, EPnP RANSAC; docs/peers.md), its cutout features cached across
   frames; its log lines above each comparison say what a frame costs by

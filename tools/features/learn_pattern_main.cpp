@@ -20,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -107,6 +108,9 @@ void AddTwins(const mavloc::FeatureExtractor& a_extractor, const mavloc::Feature
 
 int main(int argc, char** argv) {
   using namespace mavloc;
+  // OpenCV's scalar paths only (its warp dispatches to the CPU's SIMD
+  // kernels otherwise), so that every machine learns the same table.
+  cv::setUseOptimized(false);
   std::string out_path;
   long keypoints = 1500, copies = 4, candidates = 100000, seed = 20140531;
   PatternLearningOptions options;

@@ -16,8 +16,11 @@ std::string BadCharacter(const std::string& line, bool last_line, int* column) {
     const unsigned char c = static_cast<unsigned char>(line[i]);
     if (c == '"') in_quotes = !in_quotes;
     if (c == '#' && !in_quotes) in_comment = true;
-    if (in_comment) continue;
     *column = static_cast<int>(i) + 1;
+    // OpenCV's reader takes a NUL for the end of its buffer and, inside a
+    // comment, loops forever (found by fuzzing).
+    if (c == 0) return "a NUL byte in the text";
+    if (in_comment) continue;
     if (c == '\r' && i + 1 == line.size() && !last_line) continue;  // CR LF
     if (c == '\t') continue;
     if (c < 0x20 || c == 0x7F) return "control character " + std::to_string(c) + " in the text";

@@ -6,7 +6,7 @@
 // a document marker followed by text, "---%:1", hung OpenCV 4.6's parser).
 //
 // The subset: printable ASCII, tabs, LF line ends (CR only before LF), any
-// bytes inside comments; an optional first line "%YAML:1.0" (or another
+// bytes but NUL inside comments (a NUL in a comment, too, hung the parser); an optional first line "%YAML:1.0" (or another
 // version) and an optional "---" line right after it, no other directive
 // or document marker. Keys: a line's first token ending in ':' at that
 // line's indentation; its mapping is the nearest less indented key above.

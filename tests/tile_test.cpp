@@ -702,5 +702,32 @@ TEST(TileInspect, ReadsWhatWasWritten) {
   EXPECT_EQ(std::count(message.begin(), message.end(), '\n'), 1) << message;
 }
 
+// The tile reader's fuzz seeds (tests/fuzz/corpus/tile_reader) must be
+// tiles of the current schema: a corpus of older tiles only reaches the
+// version refusal, and fuzzing then tests nothing behind it. After a schema
+// change, MAVLOC_REWRITE_FUZZ_SEED=1 rewrites the seed (a small randomized
+// tile, every field filled) before checking.
+TEST(TileFuzzSeeds, TheTileReaderCorpusHoldsTilesOfTheCurrentSchema) {
+  const std::filesystem::path corpus =
+      std::filesystem::path(MAVLOC_SOURCE_DIR) / "tests" / "fuzz" / "corpus" / "tile_reader";
+  if (std::getenv("MAVLOC_REWRITE_FUZZ_SEED")) {
+    ContentSize size;
+    size.panoramas = 2;
+    size.cutouts_per_pano = 2;
+    size.max_features = 8;
+    WriteTile((corpus / "seed_current_schema.mavdb").string(), RandomContent(11, size));
+  }
+  int opened = 0;
+  for (const auto& e : std::filesystem::directory_iterator(corpus)) {
+    try {
+      const auto tile = TileReader::Open(e.path().string());
+      opened += tile->num_cutouts() > 0;
+    } catch (const InputError&) {
+    }
+  }
+  EXPECT_GE(opened, 1) << "no tile in " << corpus << " opens with schema " << kTileSchemaVersion
+                       << ": rerun this test with MAVLOC_REWRITE_FUZZ_SEED=1";
+}
+
 }  // namespace
 }  // namespace mavloc

@@ -444,6 +444,54 @@ void WriteFrameTruth(const std::string& path, const std::vector<FrameTruth>& row
   w.Close();
 }
 
+// ---- groundtruth/changes.csv, groundtruth/changes/<id>.csv -------------------
+std::vector<BuildingChangeTruth> ReadBuildingChanges(const std::string& path) {
+  const CsvTable t = CsvTable::Read(path);
+  const int c_id = t.Column("building_id"), c_change = t.Column("change"), c_scaffold = t.Column("scaffolding");
+  std::vector<BuildingChangeTruth> out;
+  for (size_t r = 0; r < t.rows(); ++r) {
+    BuildingChangeTruth b;
+    b.building_id = static_cast<int>(t.Int(r, c_id));
+    b.change = t.Text(r, c_change);
+    if (b.change != "repainted" && b.change != "renovated" && b.change != "shop_front")
+      t.Fail(r, c_change, "change '" + b.change + "' is none of repainted, renovated, shop_front");
+    const long long sc = t.Int(r, c_scaffold);
+    if (sc != 0 && sc != 1) t.Fail(r, c_scaffold, "scaffolding must be 0 or 1");
+    b.scaffolding = sc == 1;
+    out.push_back(std::move(b));
+  }
+  return out;
+}
+
+void WriteBuildingChanges(const std::string& path, const std::vector<BuildingChangeTruth>& rows) {
+  CsvWriter w(path, {"building_id", "change", "scaffolding"});
+  for (const auto& b : rows) w.Row({std::to_string(b.building_id), b.change, b.scaffolding ? "1" : "0"});
+  w.Close();
+}
+
+std::vector<FrameViewTruth> ReadFrameViews(const std::string& path) {
+  const CsvTable t = CsvTable::Read(path);
+  const int c_id = t.Column("frame_id"), c_facade = t.Column("facade_share"), c_changed = t.Column("changed_share");
+  std::vector<FrameViewTruth> out;
+  for (size_t r = 0; r < t.rows(); ++r) {
+    FrameViewTruth f;
+    f.frame_id = t.Int(r, c_id);
+    f.facade_share = t.Double(r, c_facade);
+    f.changed_share = t.Double(r, c_changed);
+    if (!(f.facade_share >= 0 && f.facade_share <= 1)) t.Fail(r, c_facade, "must be in [0, 1]");
+    if (!(f.changed_share >= 0 && f.changed_share <= 1)) t.Fail(r, c_changed, "must be in [0, 1]");
+    out.push_back(f);
+  }
+  return out;
+}
+
+void WriteFrameViews(const std::string& path, const std::vector<FrameViewTruth>& rows) {
+  CsvWriter w(path, {"frame_id", "facade_share", "changed_share"});
+  for (const auto& f : rows)
+    w.Row({std::to_string(f.frame_id), FormatFixed(f.facade_share, 4), FormatFixed(f.changed_share, 4)});
+  w.Close();
+}
+
 // ---- poses.csv -------------------------------------------------------------
 const char* ToString(PoseStatus s) { return kPoseStatusNames[static_cast<int>(s)]; }
 const char* ToString(PoseSource s) { return kPoseSourceNames[static_cast<int>(s)]; }

@@ -75,6 +75,27 @@ struct FrameTruth {
 std::vector<FrameTruth> ReadFrameTruth(const std::string& path);
 void WriteFrameTruth(const std::string& path, const std::vector<FrameTruth>& rows);
 
+// ---- groundtruth/changes.csv and groundtruth/changes/<flight id>.csv ------
+// Written by a synthetic world whose city changed between its panoramas and
+// its flights (mavloc-synth --changes): which buildings changed and how, and
+// per frame how much of the image shows cadastral facades and changed
+// surfaces (shares of the image, sampled on a grid of rays).
+struct BuildingChangeTruth {
+  int building_id = 0;
+  std::string change;        // repainted | renovated | shop_front
+  bool scaffolding = false;
+};
+std::vector<BuildingChangeTruth> ReadBuildingChanges(const std::string& path);
+void WriteBuildingChanges(const std::string& path, const std::vector<BuildingChangeTruth>& rows);
+
+struct FrameViewTruth {
+  long long frame_id = 0;
+  double facade_share = 0;   // [0, 1] of the image on building walls (cadastral surfaces)
+  double changed_share = 0;  // [0, 1] of the image on changed walls and scaffolding
+};
+std::vector<FrameViewTruth> ReadFrameViews(const std::string& path);
+void WriteFrameViews(const std::string& path, const std::vector<FrameViewTruth>& rows);
+
 // ---- poses.csv (runtime output) --------------------------------------------
 enum class PoseStatus { kOk, kNoCandidates, kNoMatch, kTooFewInliers, kImplausible, kUncertain, kOverBudget, kBadFrame };
 enum class PoseSource { kNone, kGlobal, kTracked };

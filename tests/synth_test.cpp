@@ -30,6 +30,7 @@
 #include "tools/synth/generator.h"
 #include "tools/synth/rng.h"
 #include "tools/synth/sensors.h"
+#include "tools/synth/shading.h"
 
 namespace fs = std::filesystem;
 using namespace mavloc;
@@ -465,6 +466,150 @@ TEST(SynthGenerator, StitchedOptionWritesWholePanoramas) {
 
 TEST(SynthGenerator, UnknownPresetIsAnInputError) {
   EXPECT_THROW(synth::PresetByName("paris"), InputError);
+}
+
+// ---- a city that changed between panoramas and flights ---------------------------
+
+namespace {
+
+bool SameLook(const synth::Building& a, const synth::Building& b) {
+  return a.material == b.material && a.wall_rgb == b.wall_rgb && a.trim_rgb == b.trim_rgb &&
+         a.frame_rgb == b.frame_rgb && a.shutter_rgb == b.shutter_rgb && a.shutters == b.shutters &&
+         a.stone_base == b.stone_base && a.shop == b.shop && a.window_h_m == b.window_h_m &&
+         a.recess_m == b.recess_m && a.seed == b.seed;
+}
+
+bool SameGeometry(const synth::Building& a, const synth::Building& b) {
+  return a.footprint == b.footprint && a.z_ground == b.z_ground && a.z_eave == b.z_eave && a.z_ridge == b.z_ridge &&
+         a.roof == b.roof && a.wall_windows == b.wall_windows && a.ground_floor_m == b.ground_floor_m &&
+         a.floor_m == b.floor_m && a.window_w_m == b.window_w_m && a.window_spacing_m == b.window_spacing_m;
+}
+
+synth::CityOptions SmallCity(double changes) {
+  synth::CityOptions o = synth::PresetByName("small").city;
+  o.changes = changes;
+  return o;
+}
+
+}  // namespace
+
+TEST(SynthChanges, AQuarterOfTheBuildingsChangeInTheFlightWorldOnly) {
+  const uint64_t seed = TestSeed();
+  const synth::City before(SmallCity(0), seed), after(SmallCity(0.25), seed);
+  ASSERT_EQ(before.buildings().size(), after.buildings().size());
+  const int n = static_cast<int>(after.buildings().size());
+  int changed = 0, scaffolded = 0;
+  for (int i = 0; i < n; ++i) {
+    const synth::Building& b = after.buildings()[i];
+    EXPECT_TRUE(SameGeometry(b, before.buildings()[i])) << "building " << i;
+    EXPECT_TRUE(SameLook(after.Look(i, 0), before.Look(i, 0))) << "building " << i << " changed in the panoramas";
+    EXPECT_TRUE(SameGeometry(after.Look(i, 1), b)) << "building " << i;
+    const bool differs = !SameLook(after.Look(i, 1), after.Look(i, 0));
+    EXPECT_EQ(differs, b.change != synth::FacadeChange::kNone) << "building " << i;
+    EXPECT_EQ(before.buildings()[i].change, synth::FacadeChange::kNone);
+    changed += b.change != synth::FacadeChange::kNone;
+    scaffolded += b.scaffolding;
+    if (b.scaffolding) EXPECT_NE(b.change, synth::FacadeChange::kNone);
+  }
+  EXPECT_EQ(changed, static_cast<int>(std::lround(0.25 * n))) << "seed " << seed;
+  EXPECT_GT(scaffolded, 0) << "seed " << seed;
+  // The cadastral model and the panoramas' world know nothing of it; the
+  // flight world is the unchanged one plus the scaffolds, appended.
+  EXPECT_EQ(after.cadastral().vertices, before.cadastral().vertices);
+  EXPECT_EQ(after.world(0).vertices, before.world(0).vertices);
+  EXPECT_EQ(after.world(0).material, before.world(0).material);
+  const Mesh& b1 = before.world(1);
+  const Mesh& a1 = after.world(1);
+  ASSERT_GT(a1.triangles.size(), b1.triangles.size());
+  EXPECT_TRUE(std::equal(b1.material.begin(), b1.material.end(), a1.material.begin()));
+  for (size_t t = b1.triangles.size(); t < a1.triangles.size(); ++t) {
+    const synth::Surface& s = after.surfaces()[a1.material[t]];
+    ASSERT_TRUE(s.kind == synth::SurfaceKind::kScaffold || s.kind == synth::SurfaceKind::kScaffoldNet);
+    ASSERT_TRUE(after.buildings()[s.building].scaffolding);
+    ASSERT_TRUE(after.IsChanged(a1.material[t]));
+  }
+}
+
+// Rays onto every front wall: a changed building looks different in the
+// flights than in the same city unchanged, an unchanged one the same to the
+// bit. Both are traced through the unchanged flight world (the changed one
+// is it plus the scaffolds, appended), so that a neighbour's scaffold
+// shading a wall does not count as a change of that wall.
+TEST(SynthChanges, ChangedFacadesRenderDifferentlyInTheFlights) {
+  const uint64_t seed = TestSeed();
+  const synth::City before(SmallCity(0), seed), after(SmallCity(0.25), seed);
+  const RayCaster walls(before.world(1));
+  const synth::Appearance look = synth::Appearance::ConditionB(seed);
+  const synth::Shader shade_before(before, walls, look), shade_after(after, walls, look);
+  int changed_seen = 0, unchanged_seen = 0;
+  for (const synth::Building& b : after.buildings()) {
+    const Vec3 p0(b.footprint[0].x(), b.footprint[0].y(), 0), p1(b.footprint[1].x(), b.footprint[1].y(), 0);
+    const Vec3 t = (p1 - p0).normalized(), out = t.cross(Vec3::UnitZ());
+    // A new shop front changes the ground floor only.
+    const double top = b.change == synth::FacadeChange::kShopFront ? b.ground_floor_m : b.z_eave - b.z_ground;
+    int differ = 0, n = 0;
+    for (int i = 1; i < 8; ++i)
+      for (int k = 1; k < 8; ++k, ++n) {
+        const Vec3 on_wall = p0 + (p1 - p0) * (i / 8.0) + Vec3(0, 0, b.z_ground + top * k / 8.0);
+        const Vec3 from = on_wall + out * 0.3;  // inside any balcony: the wall itself
+        differ += shade_after.Trace(from, -out) != shade_before.Trace(from, -out);
+      }
+    if (b.change == synth::FacadeChange::kNone) {
+      EXPECT_EQ(differ, 0) << "unchanged building " << b.id << " (seed " << seed << ")";
+      ++unchanged_seen;
+    } else {
+      EXPECT_GE(differ, n / 2) << "building " << b.id << " (" << synth::ToString(b.change)
+                               << ") looks unchanged (seed " << seed << ")";
+      ++changed_seen;
+    }
+  }
+  EXPECT_GT(changed_seen, 0);
+  EXPECT_GT(unchanged_seen, 0);
+}
+
+TEST(SynthChanges, GroundTruthSaysWhatChangedAndWhatEachFrameSees) {
+  const uint64_t seed = TestSeed();
+  const fs::path d = UniqueTempDir("changed");
+  synth::Preset p = Reduced("tiny-changed");
+  p.panoramas = 1;
+  EXPECT_EQ(p.city.changes, synth::kChangedPresetShare);
+  const auto report = synth::GenerateDataset(p, seed, d.string(), false);
+  const auto changes = ReadBuildingChanges((d / "groundtruth" / "changes.csv").string());
+  EXPECT_EQ(static_cast<int>(changes.size()), static_cast<int>(std::lround(0.25 * report.buildings)));
+  const synth::City city(p.city, synth::Hash(seed, 0xC17));
+  for (const auto& c : changes) {
+    ASSERT_LT(c.building_id, report.buildings);
+    const synth::Building& b = city.buildings()[c.building_id];
+    EXPECT_EQ(c.change, synth::ToString(b.change));
+    EXPECT_EQ(c.scaffolding, b.scaffolding);
+  }
+  // Each frame's shares against a recount with the cadastral model alone.
+  const auto views = ReadFrameViews((d / "groundtruth" / "changes" / "flight_00.csv").string());
+  const auto truth = ReadFrameTruth((d / "groundtruth" / "flights" / "flight_00.csv").string());
+  ASSERT_EQ(views.size(), truth.size());
+  const RayCaster model(city.cadastral());
+  const PinholeCamera cam = synth::ArDroneCamera();
+  for (size_t i = 0; i < views.size(); ++i) {
+    EXPECT_EQ(views[i].frame_id, truth[i].frame_id);
+    EXPECT_LE(views[i].changed_share, 1.0);
+    int model_walls = 0, n = 0, changed_walls = 0;
+    for (int v = 4; v < cam.height; v += 8)
+      for (int u = 4; u < cam.width; u += 8, ++n) {
+        const Vec3 dir = truth[i].world_from_cam.world_from_cam * cam.Unproject(Vec2(u, v));
+        const RayHit h = model.Cast(truth[i].world_from_cam.position, dir.normalized(), 0.0, 6000.0);
+        if (!h.hit || city.surfaces()[city.cadastral().material[h.triangle]].kind != synth::SurfaceKind::kWall) continue;
+        ++model_walls;
+        changed_walls += city.IsChanged(city.cadastral().material[h.triangle]);
+      }
+    // Within the sampling error of two grids (about 3% of the image): what
+    // the world adds in front of the walls can only hide them, and the
+    // extras of the flight world (bare trees, low cars) cannot hide most of
+    // a changed facade that fills a fifth of the image.
+    EXPECT_LE(views[i].facade_share, static_cast<double>(model_walls) / n + 0.04) << "frame " << i;
+    if (changed_walls > 0.2 * n) EXPECT_GT(views[i].changed_share, 0.05) << "frame " << i;
+    if (changed_walls == 0) EXPECT_LE(views[i].changed_share, 0.04) << "frame " << i << " (only scaffold poles)";
+  }
+  fs::remove_all(d);
 }
 
 // ---- mesh and ray caster ----------------------------------------------------------

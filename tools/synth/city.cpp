@@ -98,6 +98,8 @@ City::City(const CityOptions& options, uint64_t seed) : options_(options) {
   LayoutStreets(Hash(seed, 1));
   MakeTerrain();
   MakeBuildings(Hash(seed, 2));
+  // Own stream: a city without changes is the same with or without them drawn.
+  MakeChanges(Hash(seed, 4));
   for (const Building& b : buildings_) MakeBuildingGeometry(b);
   MakeDetails(Hash(seed, 3));
   for (int c = 0; c < 2; ++c) {
@@ -379,6 +381,137 @@ void City::MakeBuildings(uint64_t seed) {
   }
 }
 
+const char* ToString(FacadeChange c) {
+  switch (c) {
+    case FacadeChange::kNone: return "none";
+    case FacadeChange::kRepainted: return "repainted";
+    case FacadeChange::kRenovated: return "renovated";
+    case FacadeChange::kShopFront: return "shop_front";
+  }
+  return "none";
+}
+
+bool City::IsChanged(int surface) const {
+  const Surface& s = surfaces_[surface];
+  if (s.kind == SurfaceKind::kScaffold || s.kind == SurfaceKind::kScaffoldNet) return true;
+  return s.kind == SurfaceKind::kWall && buildings_[s.building].change != FacadeChange::kNone;
+}
+
+// Exactly round(changes * buildings) buildings change, drawn without
+// replacement, so that "a quarter of the facades" is a quarter.
+void City::MakeChanges(uint64_t seed) {
+  flight_look_ = buildings_;
+  const int n = static_cast<int>(buildings_.size());
+  const int changed = static_cast<int>(std::lround(std::clamp(options_.changes, 0.0, 1.0) * n));
+  if (changed == 0) return;
+  Rng rng(seed);
+  std::vector<int> order(n);
+  for (int i = 0; i < n; ++i) order[i] = i;
+  for (int i = 0; i < changed; ++i) std::swap(order[i], order[rng.Int(i, n - 1)]);
+  for (int k = 0; k < changed; ++k) {
+    Building& b = buildings_[order[k]];
+    const double r = rng.Uniform();
+    b.change = r < 0.4 ? FacadeChange::kRepainted : r < 0.75 ? FacadeChange::kRenovated : FacadeChange::kShopFront;
+    b.scaffolding = rng.Chance(0.3);
+    flight_look_[b.id].change = b.change;
+    flight_look_[b.id].scaffolding = b.scaffolding;
+    ChangeLook(b.change, rng, &flight_look_[b.id]);
+  }
+}
+
+// The new look keeps the geometry the details were built on (window
+// columns, floors: balconies hang on them) and changes what a renovation
+// changes.
+void City::ChangeLook(FacadeChange change, Rng& rng, Building* look) const {
+  const Building before = *look;
+  auto new_colour = [&](int material) {
+    Vec3 c = Palette(rng, material);
+    for (int tries = 0; tries < 8 && (c - before.wall_rgb).norm() < 0.08; ++tries) c = Palette(rng, material);
+    return c;
+  };
+  auto plaster_trim = [](const Vec3& wall) {
+    return Vec3((wall * 1.08 + Vec3::Constant(0.04)).cwiseMin(Vec3::Constant(0.95)));
+  };
+  static const Vec3 frames[] = {Vec3(0.92, 0.92, 0.90), Vec3(0.25, 0.18, 0.12), Vec3(0.30, 0.32, 0.33),
+                                Vec3(0.12, 0.12, 0.13)};
+  look->seed = static_cast<uint32_t>(rng.Next());  // new weathering, new shop front and signs
+  switch (change) {
+    case FacadeChange::kNone:
+      break;
+    case FacadeChange::kRepainted:
+      look->wall_rgb = new_colour(static_cast<int>(look->material));
+      if (look->material == FacadeMaterial::kPlaster) look->trim_rgb = plaster_trim(look->wall_rgb);
+      look->frame_rgb = frames[rng.Int(0, 3)];
+      look->shutter_rgb = Vec3(rng.Uniform(0.15, 0.6), rng.Uniform(0.15, 0.5), rng.Uniform(0.12, 0.45));
+      break;
+    case FacadeChange::kRenovated: {
+      const int m = (static_cast<int>(look->material) + rng.Int(1, 2)) % 3;
+      look->material = static_cast<FacadeMaterial>(m);
+      look->wall_rgb = new_colour(m);
+      look->trim_rgb = look->material == FacadeMaterial::kPlaster ? plaster_trim(look->wall_rgb) : Vec3(0.80, 0.78, 0.72);
+      look->frame_rgb = frames[rng.Int(0, 3)];
+      look->shutters = look->material == FacadeMaterial::kPlaster && !before.shutters;
+      look->stone_base = look->material == FacadeMaterial::kPlaster && !before.stone_base;
+      look->window_h_m = std::clamp(before.window_h_m + (rng.Chance(0.5) ? 1 : -1) * rng.Uniform(0.25, 0.4), 1.2, 2.0);
+      look->recess_m = rng.Uniform(0.04, 0.22);
+      break;
+    }
+    case FacadeChange::kShopFront:
+      look->shop = true;
+      look->trim_rgb = Vec3(rng.Uniform(0.1, 0.9), rng.Uniform(0.1, 0.9), rng.Uniform(0.1, 0.9));
+      break;
+  }
+}
+
+// Tube scaffold in front of the street facade (wall 0): two rows of
+// standards, ledgers and a deck every lift, and on some a debris net over
+// the upper lifts. Only in the flight world.
+void City::MakeScaffolding(const Building& b, double clearance_m, uint64_t seed, int* object) {
+  Rng rng(seed);
+  const Vec3 up = Vec3::UnitZ();
+  const Vec3 p0(b.footprint[0].x(), b.footprint[0].y(), 0), p1(b.footprint[1].x(), b.footprint[1].y(), 0);
+  const Vec3 t = (p1 - p0).normalized(), out = t.cross(up);
+  const double len = (p1 - p0).norm();
+  const double z0 = b.z_ground - 0.5, top = b.z_eave + 1.0, lift = 2.0, bay = 2.5;
+  const double inner = clearance_m + 0.35, outer = inner + 0.75;  // the two rows of standards
+  Surface tube;
+  tube.kind = SurfaceKind::kScaffold;
+  tube.building = b.id;
+  tube.rgb = Vec3(0.62, 0.63, 0.64);
+  tube.seed = static_cast<uint32_t>(rng.Next());
+  const int s_tube = AddSurface(tube);
+  Surface deck = tube;
+  deck.rgb = Vec3(0.55, 0.44, 0.28);
+  deck.seed = static_cast<uint32_t>(rng.Next());
+  const int s_deck = AddSurface(deck);
+  Mesh& m = details_[1];
+  const int bays = std::max(1, static_cast<int>(std::ceil(len / bay)));
+  const double h_total = top - z0;
+  for (int i = 0; i <= bays; ++i)
+    for (const double off : {inner, outer}) {
+      const Vec3 c = p0 + t * (len * i / bays) + out * off + up * (z0 + h_total / 2);
+      AddBox(&m, c, t, out, Vec3(0.025, 0.025, h_total / 2), s_tube, *object);
+    }
+  for (double z = z0 + lift; z < top; z += lift) {
+    for (const double off : {inner, outer}) {
+      const Vec3 c = p0 + t * (len / 2) + out * off + up * (z + 1.0);
+      AddBox(&m, c, t, out, Vec3(len / 2, 0.025, 0.025), s_tube, *object);
+    }
+    AddBox(&m, p0 + t * (len / 2) + out * ((inner + outer) / 2) + up * z, t, out, Vec3(len / 2, 0.36, 0.025), s_deck,
+           *object);
+  }
+  if (rng.Chance(0.5)) {
+    Surface net = tube;
+    net.kind = SurfaceKind::kScaffoldNet;
+    net.rgb = rng.Chance(0.5) ? Vec3(0.86, 0.88, 0.86) : Vec3(0.22, 0.42, 0.30);
+    net.seed = static_cast<uint32_t>(rng.Next());
+    const double zn = z0 + lift * rng.Int(1, 3);
+    AddBox(&m, p0 + t * (len / 2) + out * (outer + 0.06) + up * ((zn + top) / 2), t, out, Vec3(len / 2, 0.01, (top - zn) / 2),
+           AddSurface(net), *object);
+  }
+  ++*object;
+}
+
 void City::MakeBuildingGeometry(const Building& b) {
   const Vec3 up = Vec3::UnitZ();
   const double z_base = b.z_ground - 1.5;  // walls start below the terrain: no gaps on slopes
@@ -459,6 +592,7 @@ void City::MakeDetails(uint64_t seed) {
     return AddSurface(sf);
   };
   // ---- on the buildings: balconies, shop signs, awnings ------------------------
+  std::vector<double> balcony_depth(buildings_.size(), 0.0);  // a scaffold stands in front of them
   for (const Building& b : buildings_) {
     Rng rng(Hash(seed, 100, static_cast<uint64_t>(b.id)));
     const Vec3 p0(b.footprint[0].x(), b.footprint[0].y(), 0), p1(b.footprint[1].x(), b.footprint[1].y(), 0);
@@ -470,6 +604,7 @@ void City::MakeDetails(uint64_t seed) {
     const int floors = std::max(1, static_cast<int>((b.z_eave - b.z_ground - b.ground_floor_m - 0.6) / b.floor_m));
     if (rng.Chance(0.3) && floors >= 2) {
       const double depth = rng.Uniform(1.0, 1.5);
+      balcony_depth[b.id] = depth;
       const int every = rng.Chance(0.5) ? 1 : 2;
       const Vec3 slab_rgb = b.trim_rgb * 0.9;
       const int s_slab = surface(SurfaceKind::kBalcony, slab_rgb, b.seed + 1, b.id);
@@ -640,6 +775,10 @@ void City::MakeDetails(uint64_t seed) {
       }
     }
   }
+  // Last, so that everything else (surfaces, objects) is the same as in the
+  // city without changes.
+  for (const Building& b : buildings_)
+    if (b.scaffolding) MakeScaffolding(b, balcony_depth[b.id], Hash(seed, 150, static_cast<uint64_t>(b.id)), &object);
 }
 
 }  // namespace mavloc::synth

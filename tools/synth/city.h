@@ -6,6 +6,10 @@
 //    (balconies, shop signs, awnings, parked cars, trees, lamp posts,
 //    benches) and the terrain, in two appearance conditions (A: panoramas,
 //    B: flights; leafless trees, other cars, fewer awnings in B).
+// With CityOptions::changes > 0 a share of the buildings also changed
+// between A and B (repainted, renovated, a new shop front, scaffolding up),
+// as a city does in the months or years between its street-level imagery
+// and a flight; City::Look() gives a building's appearance in a condition.
 // Window recesses are not triangles: the shader traces them analytically
 // (parallax against the wall plane), so the cadastral wall stays exactly the
 // rendered wall and model edges land on rendered edges.
@@ -20,6 +24,7 @@
 
 #include "builder/mesh.h"
 #include "common/rotation.h"
+#include "tools/synth/rng.h"
 
 namespace mavloc::synth {
 
@@ -34,7 +39,18 @@ struct CityOptions {
   double ground_centre_m = 466;     // terrain height at the centre
   double slope_a = 0.012;           // terrain slope along a (rise per metre)
   double slope_b = 0.042;           // along b: the streets along b climb
+  double changes = 0;               // share of the buildings changed between A and B, [0, 1]
 };
+
+// What happened to a building's facades between the panoramas (A) and the
+// flights (B). None of it is in the cadastral model.
+enum class FacadeChange : uint8_t {
+  kNone,
+  kRepainted,  // new colours of walls, trim, frames and shutters; new weathering
+  kRenovated,  // new cladding material, new windows (frames, height, recess), shutters and base changed
+  kShopFront,  // the ground floor: a shop front replaced (new signs and glazing) or a new one
+};
+const char* ToString(FacadeChange c);
 
 // A TIN on a regular grid in the local frame; Height() interpolates on the
 // very triangles that terrain.obj holds, so objects stand exactly on it.
@@ -83,11 +99,14 @@ struct Building {
   double ground_floor_m = 4.0, floor_m = 3.2;
   double window_w_m = 1.2, window_h_m = 1.6, window_spacing_m = 3.0, recess_m = 0.15;
   uint32_t seed = 0;
+  // Between the panoramas and the flights (CityOptions::changes).
+  FacadeChange change = FacadeChange::kNone;
+  bool scaffolding = false;  // scaffold (and on some a net) in front of the street facade in B
 };
 
 enum class SurfaceKind : uint8_t {
   kWall, kRoof, kGround, kBalcony, kRailing, kAwning, kSign, kCarBody, kCarGlass, kWheel,
-  kTrunk, kCrown, kBranch, kPole, kBench
+  kTrunk, kCrown, kBranch, kPole, kBench, kScaffold, kScaffoldNet
 };
 
 // What a triangle is, for the shader: per-triangle mesh.material indexes
@@ -123,6 +142,15 @@ class City {
   const std::vector<Street>& streets() const { return streets_; }
   const std::vector<Building>& buildings() const { return buildings_; }
   const std::vector<Surface>& surfaces() const { return surfaces_; }
+  // A building's appearance in a condition (0 = A, 1 = B): the same
+  // geometry, in B the changed look of a changed building.
+  const Building& Look(int building, int condition) const {
+    return condition == 0 ? buildings_[building] : flight_look_[building];
+  }
+  // Whether a surface looks different in B than in A because the city
+  // changed (a changed building's walls, scaffolding); trees, cars, signs and
+  // awnings differ between the conditions in every city and are not counted.
+  bool IsChanged(int surface) const;
 
   // The cadastral model (walls + roofs); material = surface index, object = building id.
   const Mesh& cadastral() const { return cadastral_; }
@@ -153,6 +181,9 @@ class City {
   void LayoutStreets(uint64_t seed);
   void MakeTerrain();
   void MakeBuildings(uint64_t seed);
+  void MakeChanges(uint64_t seed);
+  void ChangeLook(FacadeChange change, Rng& rng, Building* look) const;
+  void MakeScaffolding(const Building& b, double clearance_m, uint64_t seed, int* object);
   void MakeBuildingGeometry(const Building& b);
   void MakeDetails(uint64_t seed);
   int AddSurface(const Surface& s);
@@ -163,6 +194,7 @@ class City {
   Terrain terrain_;
   std::vector<Street> streets_;
   std::vector<Building> buildings_;
+  std::vector<Building> flight_look_;  // buildings_ as they look in B
   std::vector<Surface> surfaces_;
   Mesh cadastral_, terrain_mesh_, ground_mesh_;
   Mesh details_common_, details_[2];

@@ -29,10 +29,21 @@ std::string Preset::Check() const {
   if (flights < 0 || frames_per_flight < 1) return "flights >= 0 and frames_per_flight >= 1";
   if (!(frame_rate_hz > 0)) return "frame_rate_hz must be > 0";
   if (city.blocks_a < 1 || city.blocks_b < 1) return "the city needs at least one block";
+  if (!(city.changes >= 0 && city.changes <= 1)) return "changes must be a share in [0, 1]";
   return "";
 }
 
 Preset PresetByName(const std::string& name) {
+  // <preset>-changed: the preset with a quarter of its buildings changed
+  // between the panoramas and the flights (docs/synthetic_world.md).
+  const std::string changed_suffix = "-changed";
+  if (name.size() > changed_suffix.size() &&
+      name.compare(name.size() - changed_suffix.size(), changed_suffix.size(), changed_suffix) == 0) {
+    Preset p = PresetByName(name.substr(0, name.size() - changed_suffix.size()));
+    p.name = name;
+    p.city.changes = kChangedPresetShare;
+    return p;
+  }
   Preset p;
   p.name = name;
   if (name == "tiny") {
@@ -66,7 +77,7 @@ Preset PresetByName(const std::string& name) {
     p.frames_per_flight = 260;
     p.frame_spp = 4;
   } else {
-    throw InputError("--preset", "unknown preset '" + name + "' (tiny, small, zurich)");
+    throw InputError("--preset", "unknown preset '" + name + "' (tiny, small, zurich, each also as <name>-changed)");
   }
   return p;
 }
@@ -155,6 +166,38 @@ void WriteJpeg(const std::string& path, const cv::Mat& img, int quality) {
     throw InputError(path, "cannot write the image");
 }
 
+// Shares of the image on building walls and on changed surfaces: primary
+// rays of a grid over the image (distortion included) cast into the flight
+// world.
+FrameViewTruth ViewOfFrame(const City& city, const RayCaster& caster, const PinholeCamera& cam, const Pose& pose,
+                           long long frame_id) {
+  constexpr int kCols = 48, kRows = 27;
+  const Mesh& mesh = city.world(1);
+  int facade = 0, changed = 0;
+  for (int r = 0; r < kRows; ++r)
+    for (int c = 0; c < kCols; ++c) {
+      const Vec2 px((c + 0.5) * cam.width / kCols, (r + 0.5) * cam.height / kRows);
+      const Vec3 dir = pose.world_from_cam * cam.Unproject(px);
+      const RayHit h = caster.Cast(pose.position, dir.normalized(), 0.0, 6000.0);
+      if (!h.hit) continue;
+      const int surface = mesh.material[h.triangle];
+      facade += city.surfaces()[surface].kind == SurfaceKind::kWall;
+      changed += city.IsChanged(surface);
+    }
+  FrameViewTruth v;
+  v.frame_id = frame_id;
+  v.facade_share = static_cast<double>(facade) / (kCols * kRows);
+  v.changed_share = static_cast<double>(changed) / (kCols * kRows);
+  return v;
+}
+
+void WriteChangedBuildings(const City& city, const fs::path& path) {
+  std::vector<BuildingChangeTruth> rows;
+  for (const Building& b : city.buildings())
+    if (b.change != FacadeChange::kNone) rows.push_back({b.id, ToString(b.change), b.scaffolding});
+  WriteBuildingChanges(path.string(), rows);
+}
+
 // Sensor look: vignetting and noise (per image seed), in place. The noise is
 // an Irwin-Hall sum of uniforms (close to Gaussian, much cheaper per pixel).
 void SensorNoise(cv::Mat* img, uint64_t seed, double sigma, double vignetting) {
@@ -208,6 +251,16 @@ GenerateReport GenerateDataset(const Preset& preset, uint64_t seed, const std::s
                      " flight(s); panoramas in condition A (summer morning), flights in condition B (autumn afternoon)";
   info.generator = "mavloc-synth preset=" + preset.name + " seed=" + std::to_string(seed) +
                    " zoom=" + std::to_string(preset.zoom) + (preset.stitched ? " stitched" : "");
+  const bool changed_city = preset.city.changes > 0;
+  if (changed_city) {
+    char share[32];
+    std::snprintf(share, sizeof share, "%.3f", preset.city.changes);
+    info.generator += std::string(" changes=") + share;
+    info.description += "; " + std::string(share) +
+                        " of the buildings changed between panoramas and flights (groundtruth/changes.csv)";
+    fs::create_directories(out / "groundtruth" / "changes");
+    WriteChangedBuildings(city, out / "groundtruth" / "changes.csv");
+  }
   WriteDatasetInfo((out / "dataset.json").string(), info);
   WriteObj((out / "model" / "cadastral.obj").string(), city.cadastral(), 3,
            "mavloc-synth cadastral model (walls and LOD2 roofs), EPSG:21781 E N U, metres");
@@ -354,6 +407,7 @@ GenerateReport GenerateDataset(const Preset& preset, uint64_t seed, const std::s
       const double mag_bias = (frng.Chance(0.5) ? 1 : -1) * frng.Uniform(mag_model.bias_lo_deg, mag_model.bias_hi_deg);
       std::vector<FrameRecord> frames;
       std::vector<FrameTruth> truth;
+      std::vector<FrameViewTruth> views;
       for (int k = 0; k < preset.frames_per_flight; ++k) {
         if (k % 10 == 0 || k + 1 == preset.frames_per_flight)
           Progress(progress, fid, k + 1, preset.frames_per_flight);
@@ -368,6 +422,7 @@ GenerateReport GenerateDataset(const Preset& preset, uint64_t seed, const std::s
         ft.world_from_cam.world_from_cam = WorldFromCamFromBody(WorldFromBody(ypr));
         ft.body = ypr;
         truth.push_back(ft);
+        if (changed_city) views.push_back(ViewOfFrame(city, caster_b, cam, ft.world_from_cam, k));
         // Motion blur: the samples of a pixel are spread over the exposure.
         const double exposure = frng.Uniform(0.010, 0.025);
         std::vector<Pose> sub;
@@ -400,6 +455,7 @@ GenerateReport GenerateDataset(const Preset& preset, uint64_t seed, const std::s
       WriteCameraYaml((fdir / "camera.yaml").string(), ci);
       WriteFrames((fdir / "frames.csv").string(), frames);
       WriteFrameTruth((out / "groundtruth" / "flights" / (std::string(fid) + ".csv")).string(), truth);
+      if (changed_city) WriteFrameViews((out / "groundtruth" / "changes" / (std::string(fid) + ".csv")).string(), views);
     }
   }
   return report;

@@ -30,7 +30,12 @@ struct Preset {
   std::string Check() const;    // empty if valid, else why not
 };
 
-// "tiny", "small", "zurich"; throws InputError for any other name.
+// Share of the buildings changed in the "<preset>-changed" presets.
+constexpr double kChangedPresetShare = 0.25;
+
+// "tiny", "small", "zurich", each also as "<name>-changed" (a quarter of the
+// buildings changed between panoramas and flights); throws InputError for
+// any other name.
 Preset PresetByName(const std::string& name);
 
 // The AR.Drone 2.0 front camera of docs/design.md#numbers-from-the-seed (640 x 360, radtan).

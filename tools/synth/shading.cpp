@@ -306,7 +306,7 @@ Vec3 Shader::Glass(const Vec3& p, const Vec3& d, const Vec3& n, uint64_t wh, int
 
 Vec3 Shader::ShadeWall(const Surface& s, const Vec3& p, const Vec3& d, const Vec3& n, int depth,
                         double footprint) const {
-  const Building& b = city_.buildings()[s.building];
+  const Building& b = city_.Look(s.building, app_.condition);
   const Vec3 q = p - s.origin;
   const double sm = q.dot(s.u_axis);
   const double t = p.z() - b.z_ground;

@@ -1,10 +1,11 @@
-// mavloc-synth --preset NAME --seed N --out DIR [--zoom Z] [--stitched] [--threads T] [--quiet]
-//              [--preview DIR]
+// mavloc-synth --preset NAME --seed N --out DIR [--changes SHARE] [--zoom Z] [--stitched] [--threads T]
+//              [--quiet] [--preview DIR]
 // Writes one synthetic dataset (docs/dataset.md) with ground truth; see
 // docs/synthetic_world.md.
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <optional>
 #include <string>
 
 #include "common/error.h"
@@ -15,8 +16,11 @@ namespace {
 
 void Usage() {
   std::fprintf(stderr,
-               "usage: mavloc-synth --preset tiny|small|zurich --seed N --out DIR [--zoom Z] [--stitched]\n"
-               "                    [--threads T] [--quiet] [--preview DIR]\n"
+               "usage: mavloc-synth --preset tiny|small|zurich[-changed] --seed N --out DIR [--changes SHARE]\n"
+               "                    [--zoom Z] [--stitched] [--threads T] [--quiet] [--preview DIR]\n"
+               "  --changes SHARE: that share of the buildings (0..1) changed between the panoramas and the\n"
+               "                   flights: repainted, renovated, a new shop front, scaffolding (ground truth in\n"
+               "                   groundtruth/changes.csv and groundtruth/changes/<flight>.csv)\n"
                "  --preview DIR: also write the pictures of docs/synthetic_world.md into DIR\n"
                "  --preview-only: only the pictures, of an existing dataset in --out (same preset and seed)\n");
 }
@@ -27,6 +31,7 @@ int main(int argc, char** argv) {
   std::string preset_name, out, preview;
   long long seed = -1;
   int zoom = -1, threads = -1;
+  std::optional<double> changes;
   bool stitched = false, quiet = false, preview_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -42,6 +47,7 @@ int main(int argc, char** argv) {
       else if (a == "--seed") seed = std::stoll(value());
       else if (a == "--out") out = value();
       else if (a == "--zoom") zoom = std::stoi(value());
+      else if (a == "--changes") changes = std::stod(value());
       else if (a == "--threads") threads = std::stoi(value());
       else if (a == "--stitched") stitched = true;
       else if (a == "--preview") preview = value();
@@ -67,6 +73,7 @@ int main(int argc, char** argv) {
   try {
     mavloc::synth::Preset preset = mavloc::synth::PresetByName(preset_name);
     if (zoom >= 0) preset.zoom = zoom;
+    if (changes) preset.city.changes = *changes;  // checked with the preset: a share in [0, 1]
     if (threads > 0) preset.threads = threads;
     preset.stitched = stitched;
     if (preview_only) {

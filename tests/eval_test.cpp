@@ -2,6 +2,7 @@
 // of the covariance-consistency measure.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cstdlib>
 #include <random>
 
@@ -103,6 +104,47 @@ TEST(Evaluation, ConsistencyOfGaussianErrorsIsNinetyFivePercent) {
   const double c = EvaluateFlight(truth, honest).covariance_consistency;
   EXPECT_NEAR(c, 0.95, 0.015);
   EXPECT_LT(EvaluateFlight(truth, overconfident).covariance_consistency, 0.6);
+}
+
+// A track that is honest right after its fixes and overconfident while it
+// dead-reckons: the overall share hides it, the phases show it.
+TEST(Evaluation, ConsistencyByPhaseSinceTheLastGlobalFix) {
+  const uint64_t seed = testing::TestSeed();
+  MAVLOC_SEED_TRACE(seed);
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> g(0, 1);
+  const int n = 6000;
+  const auto truth = MakeTruth(n);  // 2 frames per second
+  std::vector<PoseRecord> poses;
+  std::array<int, kNumTrackPhases> expected_frames{};
+  for (int i = 0; i < n; ++i) {
+    // A global fix every 30 s (60 frames); the track between them.
+    const int k = i % 60;
+    const double since = 0.5 * k;
+    PoseRecord p = OkRow(truth[i], Vec3(g(rng), g(rng), g(rng)), 0);
+    if (k > 0) p.source = PoseSource::kTracked;
+    // Overconfident (a quarter of the true variance) only beyond 5 s.
+    if (since > 5.0) p.covariance.topLeftCorner<3, 3>() *= 0.25;
+    poses.push_back(p);
+    ++expected_frames[static_cast<int>(PhaseOf(p.source, since))];
+  }
+  const FlightMetrics m = EvaluateFlight(truth, poses);
+  for (int k = 0; k < kNumTrackPhases; ++k)
+    EXPECT_EQ(m.consistency_by_phase[k].frames, expected_frames[k]) << ToString(static_cast<TrackPhase>(k));
+  EXPECT_EQ(expected_frames[0], n / 60);
+  EXPECT_EQ(expected_frames[1], 2 * n / 60);     // 0.5 and 1.0 s
+  EXPECT_EQ(expected_frames[4], 19 * n / 60);    // 20.5 .. 29.5 s
+  EXPECT_NEAR(m.consistency_by_phase[0].share(), 0.95, 0.07);
+  EXPECT_NEAR(m.consistency_by_phase[1].share(), 0.95, 0.05);
+  EXPECT_NEAR(m.consistency_by_phase[2].share(), 0.95, 0.025);
+  EXPECT_LT(m.consistency_by_phase[3].share(), 0.6);
+  EXPECT_LT(m.consistency_by_phase[4].share(), 0.6);
+  const std::string table = FormatMetricsTable(m, "flight");
+  EXPECT_NE(table.find("consistency, tracked, 5-20 s after"), std::string::npos) << table;
+  const std::string json = FormatMetricsJson(m, "flight");
+  EXPECT_NE(json.find("\"frames_tracked_beyond_20s\": " + std::to_string(expected_frames[4])), std::string::npos)
+      << json;
+  EXPECT_EQ(json.back(), '\n');
 }
 
 TEST(Evaluation, SingularCovarianceCountsAsInconsistent) {

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <unordered_map>
 
 #include "common/error.h"
@@ -16,6 +17,21 @@ double Quantile(std::vector<double> v, double q) {
   const size_t lo = static_cast<size_t>(std::floor(pos));
   const size_t hi = std::min(lo + 1, v.size() - 1);
   return v[lo] + (pos - lo) * (v[hi] - v[lo]);
+}
+
+const char* ToString(TrackPhase phase) {
+  static const char* const kNames[kNumTrackPhases] = {"global fix", "tracked, <= 1 s after a global fix",
+                                                      "tracked, 1-5 s after", "tracked, 5-20 s after",
+                                                      "tracked, > 20 s after (or none)"};
+  return kNames[static_cast<int>(phase)];
+}
+
+TrackPhase PhaseOf(PoseSource source, double since_s) {
+  if (source == PoseSource::kGlobal) return TrackPhase::kGlobalFix;
+  if (since_s <= 1.0) return TrackPhase::kUpTo1s;
+  if (since_s <= 5.0) return TrackPhase::kUpTo5s;
+  if (since_s <= 20.0) return TrackPhase::kUpTo20s;
+  return TrackPhase::kBeyond20s;
 }
 
 FlightMetrics EvaluateFlight(const std::vector<FrameTruth>& truth, const std::vector<PoseRecord>& poses,
@@ -52,6 +68,9 @@ FlightMetrics EvaluateFlight(const std::vector<FrameTruth>& truth, const std::ve
                                        " frame(s) before it have no row (from frame_id " +
                                        std::to_string(truth[expected].frame_id) + ")");
   }
+  // A tracked pose before any global fix (a prior-only start) counts as
+  // beyond 20 s: nothing bounds it.
+  double last_global_s = -std::numeric_limits<double>::infinity();
   for (size_t row = 0; row < poses.size(); ++row) {
     const PoseRecord& p = poses[row];
     const auto it = truth_index.find(p.frame_id);
@@ -77,6 +96,11 @@ FlightMetrics EvaluateFlight(const std::vector<FrameTruth>& truth, const std::ve
     double d2 = std::numeric_limits<double>::infinity();
     if (llt.info() == Eigen::Success && cov.allFinite()) d2 = err.dot(llt.solve(err));
     if (d2 <= kChi2_3dof_95) ++consistent;
+    const double t_s = truth[it->second].t_s;
+    if (p.source == PoseSource::kGlobal) last_global_s = t_s;
+    PhaseConsistency& phase = m.consistency_by_phase[static_cast<int>(PhaseOf(p.source, t_s - last_global_s))];
+    ++phase.frames;
+    phase.inside += d2 <= kChi2_3dof_95;
     m.ok_frame_ids.push_back(p.frame_id);
     m.position_errors_m.push_back(dp);
     m.rotation_errors_deg.push_back(da);
@@ -120,6 +144,12 @@ std::string FormatMetricsTable(const FlightMetrics& m, const std::string& title)
   s += Line("| position error median / p95 | %.3f / %.3f m |\n", m.median_position_m, m.p95_position_m);
   s += Line("| rotation error median / p95 | %.3f / %.3f deg |\n", m.median_rotation_deg, m.p95_rotation_deg);
   s += Line("| covariance consistency (95%% ellipsoid) | %.1f%% |\n", 100 * m.covariance_consistency);
+  for (int k = 0; k < kNumTrackPhases; ++k) {
+    const PhaseConsistency& c = m.consistency_by_phase[k];
+    if (c.frames == 0) continue;
+    s += std::string("| consistency, ") + ToString(static_cast<TrackPhase>(k)) + Line(" | %.1f%%", 100 * c.share()) +
+         " of " + std::to_string(c.frames) + " |\n";
+  }
   s += Line("| time per frame median / p99 | %.1f / %.1f ms |\n", m.median_ms, m.p99_ms);
   std::string st;
   for (int i = 0; i < 8; ++i)
@@ -144,7 +174,18 @@ std::string FormatMetricsJson(const FlightMetrics& m, const std::string& name) {
                 name.c_str(), m.frames, m.rows, m.missing_rows, m.ok, m.ok_global, m.ok_tracked, m.recall[0],
                 m.recall[1], m.recall[2], m.recall[3], m.gross_error_rate, m.median_position_m, m.p95_position_m,
                 m.median_rotation_deg, m.p95_rotation_deg, m.covariance_consistency, m.median_ms, m.p99_ms);
-  return buf;
+  // The per-phase consistency, appended before the closing brace.
+  std::string json(buf);
+  json.erase(json.rfind("\n}"));
+  static const char* const kKeys[kNumTrackPhases] = {"global_fix", "tracked_1s", "tracked_5s", "tracked_20s",
+                                                     "tracked_beyond_20s"};
+  for (int k = 0; k < kNumTrackPhases; ++k) {
+    const PhaseConsistency& c = m.consistency_by_phase[k];
+    std::snprintf(buf, sizeof buf, ",\n  \"consistency_%s\": %.6f,\n  \"frames_%s\": %d", kKeys[k], c.share(),
+                  kKeys[k], c.frames);
+    json += buf;
+  }
+  return json + "\n}\n";
 }
 
 }  // namespace mavloc

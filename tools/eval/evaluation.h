@@ -20,6 +20,21 @@ constexpr std::array<RecallThreshold, 4> kRecallThresholds{{{0.25, 2}, {0.5, 5},
 // chi-square, 3 degrees of freedom, 95%.
 constexpr double kChi2_3dof_95 = 7.815;
 
+// The phases of a track, by the time since its last global fix (truth
+// t_s): the fix itself, then dead-reckoning up to 1 s, 1-5 s, 5-20 s and
+// beyond. A covariance is honest when each phase holds the truth inside
+// its 95% ellipsoid about 95% of the time.
+enum class TrackPhase { kGlobalFix, kUpTo1s, kUpTo5s, kUpTo20s, kBeyond20s };
+constexpr int kNumTrackPhases = 5;
+const char* ToString(TrackPhase phase);
+TrackPhase PhaseOf(PoseSource source, double seconds_since_global_fix);
+
+struct PhaseConsistency {
+  int frames = 0;  // ok frames in the phase
+  int inside = 0;  // of them inside their 95% ellipsoid
+  double share() const { return frames ? double(inside) / frames : 0; }
+};
+
 struct FlightMetrics {
   int frames = 0;            // frames of the ground truth
   int rows = 0;              // rows in poses.csv that match a ground-truth frame
@@ -32,6 +47,7 @@ struct FlightMetrics {
   double median_position_m = 0, p95_position_m = 0;
   double median_rotation_deg = 0, p95_rotation_deg = 0;
   double covariance_consistency = 0;   // share of ok frames inside their 95% ellipsoid
+  std::array<PhaseConsistency, kNumTrackPhases> consistency_by_phase{};  // by TrackPhase
   double median_ms = 0, p99_ms = 0;
   // Per ok frame, in input order: frame id and errors (for plots and tests).
   std::vector<long long> ok_frame_ids;

@@ -10,6 +10,7 @@ option(MAVLOC_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer
 option(MAVLOC_FUZZ "Build the libFuzzer targets of tests/fuzz (clang; tools/fuzz.sh)" OFF)
 option(MAVLOC_WERROR "Treat warnings as errors" OFF)
 option(MAVLOC_NATIVE "Tune for the build machine (-march=native); off: the drone is not the build machine" OFF)
+option(MAVLOC_RUNTIME_ONLY "Only what the companion computer runs: the runtime, the libraries it links and their tests (no builder, tools, geodesy; the arm64 cross build, tools/cross-arm64.sh)" OFF)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -48,22 +49,46 @@ endif()
 if(MAVLOC_NATIVE)
   add_compile_options(-march=native)
 endif()
+# Floating point to the same bits on the drone's arm64 as on the x86 build
+# that made and checks its tile (tools/cross-arm64.sh --test compares the
+# poses byte for byte):
+# - no contraction of a * b + c into one fused multiply-add, which GCC does
+#   by default wherever the target has FMA (every aarch64 CPU; x86-64 only
+#   with -march=native or -mfma): fused, a result is rounded once, not twice;
+# - Eigen's NEON packets fuse their multiply-adds (vfmaq) whenever
+#   __ARM_FEATURE_FMA is defined, which -ffp-contract does not reach; without
+#   the macro they multiply and add, as its SSE2 packets do on x86.
+# On tiny's flight with both, the arm64 poses equal the x86 ones byte for
+# byte; with the first alone, 2 of 30 rows differed in the 9th decimal of a
+# quaternion. Baseline x86-64 has no FMA, so x86 needs neither.
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(aarch64|arm64)$")
+  add_compile_options(-ffp-contract=off -U__ARM_FEATURE_FMA)
+endif()
 
 # ---- dependencies (facts in docs/design.md#dependencies) -------------------
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc features2d calib3d flann imgcodecs)
+# The runtime's: OpenCV core and imgproc, Eigen, FlatBuffers, libv4l2,
+# libjpeg-turbo, libpng, threads.
+if(MAVLOC_RUNTIME_ONLY)
+  include(cmake/opencv_core_imgproc.cmake)
+else()
+  find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc features2d calib3d flann imgcodecs)
+endif()
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(PROJ 9 REQUIRED CONFIG)
 find_package(FlatBuffers 2 REQUIRED CONFIG)
 find_package(PkgConfig REQUIRED)
-pkg_check_modules(GEOGRAPHICLIB REQUIRED IMPORTED_TARGET geographiclib)
 pkg_check_modules(LIBV4L2 REQUIRED IMPORTED_TARGET libv4l2)
 pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
 pkg_check_modules(LIBPNG REQUIRED IMPORTED_TARGET libpng)
-find_package(embree 3 REQUIRED CONFIG)
-find_package(OpenImageIO 2.4 REQUIRED CONFIG)
-find_package(Imath 3 REQUIRED CONFIG)
-find_package(OpenEXR 3 REQUIRED CONFIG)
 find_package(Threads REQUIRED)
+# The builder's and the tools': geodesy, ray casting, image and EXR I/O.
+if(NOT MAVLOC_RUNTIME_ONLY)
+  find_package(PROJ 9 REQUIRED CONFIG)
+  pkg_check_modules(GEOGRAPHICLIB REQUIRED IMPORTED_TARGET geographiclib)
+  find_package(embree 3 REQUIRED CONFIG)
+  find_package(OpenImageIO 2.4 REQUIRED CONFIG)
+  find_package(Imath 3 REQUIRED CONFIG)
+  find_package(OpenEXR 3 REQUIRED CONFIG)
+endif()
 
 # Repo root on the include path: code includes "common/x.h", "builder/y.h".
 include_directories(${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
@@ -84,17 +109,24 @@ endfunction()
 # What the runtime may load (checked at the end of this file and after every
 # link of mavloc-localize, runtime/CMakeLists.txt).
 set(MAVLOC_RUNTIME_MAX_LIBRARIES 40)  # most shared libraries mavloc-localize may load (ldd)
+# A cross-built program's libraries are listed by its own loader under the
+# emulator (a list: passed with '|' for ';').
+string(JOIN "|" mavloc_emulator ${CMAKE_CROSSCOMPILING_EMULATOR})
 set(mavloc_runtime_check
   ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:mavloc-localize> -DMAX_LIBRARIES=${MAVLOC_RUNTIME_MAX_LIBRARIES}
-  -P ${CMAKE_SOURCE_DIR}/cmake/check_runtime_libraries.cmake)
+  "-DEMULATOR=${mavloc_emulator}" -P ${CMAKE_SOURCE_DIR}/cmake/check_runtime_libraries.cmake)
 
 add_subdirectory(schemas)
 add_subdirectory(common)
 add_subdirectory(common/features)
-add_subdirectory(builder)
+if(NOT MAVLOC_RUNTIME_ONLY)
+  add_subdirectory(builder)
+endif()
 add_subdirectory(runtime)
 add_subdirectory(tests/support)
-add_subdirectory(tools)
+if(NOT MAVLOC_RUNTIME_ONLY)
+  add_subdirectory(tools)
+endif()
 add_subdirectory(firmware_cfg)
 if(MAVLOC_TESTS)
   enable_testing()

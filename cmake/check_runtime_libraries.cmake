@@ -1,8 +1,11 @@
 # Checks the shared libraries of the built mavloc-localize:
-#   cmake -DPROGRAM=<path> -DMAX_LIBRARIES=<n> -P check_runtime_libraries.cmake
+#   cmake -DPROGRAM=<path> -DMAX_LIBRARIES=<n> [-DEMULATOR=<command>] -P check_runtime_libraries.cmake
 # Fails if the program itself needs (ELF NEEDED) a library a companion
 # computer should not carry, if the loader's whole closure (ldd) names one
 # of them, or if it holds more than MAX_LIBRARIES (0: count not checked).
+# A cross-built program (EMULATOR: the emulator command, '|' between its
+# words) has its closure listed by its own loader run under the emulator
+# (`<emulator> <interpreter> --list <program>`, what ldd does natively).
 #
 # libX11 is not among them: Debian's OpenCV core is built with OpenGL
 # interoperability and so loads libGLX and through it libX11 (and libxcb);
@@ -24,9 +27,20 @@ foreach(n IN LISTS needed)
 endforeach()
 list(LENGTH needed num_needed)
 
-execute_process(COMMAND ldd "${PROGRAM}" OUTPUT_VARIABLE closure RESULT_VARIABLE rc)
+if(EMULATOR)
+  string(REPLACE "|" ";" emulator "${EMULATOR}")
+  execute_process(COMMAND readelf -l "${PROGRAM}" OUTPUT_VARIABLE headers RESULT_VARIABLE rc)
+  if(NOT rc EQUAL 0 OR NOT headers MATCHES "Requesting program interpreter: ([^]]+)\\]")
+    message(FATAL_ERROR "check_runtime_libraries: no program interpreter in ${PROGRAM}")
+  endif()
+  set(list_libraries ${emulator} ${CMAKE_MATCH_1} --list "${PROGRAM}")
+else()
+  set(list_libraries ldd "${PROGRAM}")
+endif()
+execute_process(COMMAND ${list_libraries} OUTPUT_VARIABLE closure RESULT_VARIABLE rc)
 if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "check_runtime_libraries: ldd ${PROGRAM} failed")
+  string(JOIN " " shown ${list_libraries})
+  message(FATAL_ERROR "check_runtime_libraries: ${shown} failed")
 endif()
 string(REGEX REPLACE "\n$" "" closure "${closure}")
 string(REPLACE "\n" ";" closure "${closure}")

@@ -11,6 +11,10 @@ file(GLOB MAVLOC_COMMON_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.
 list(REMOVE_ITEM MAVLOC_COMMON_SOURCES ${MAVLOC_GEODESY_SOURCES})
 add_library(mavloc_common STATIC ${MAVLOC_COMMON_SOURCES})
 target_link_libraries(mavloc_common PUBLIC Eigen3::Eigen opencv_core mavloc_schemas)
+# The runtime-only build (MAVLOC_RUNTIME_ONLY) has no geodesy.
+if(MAVLOC_RUNTIME_ONLY)
+  return()
+endif()
 add_library(mavloc_geodesy STATIC ${MAVLOC_GEODESY_SOURCES})
 target_link_libraries(mavloc_geodesy PUBLIC mavloc_common PRIVATE PROJ::proj PkgConfig::GEOGRAPHICLIB)
 

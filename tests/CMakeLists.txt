@@ -17,6 +17,15 @@ set(MAVLOC_TESTS_DECLARED "")
 #             [LABELS <labels>] [SLOW <regex of the slow cases' names>])
 function(mavloc_test name)
   cmake_parse_arguments(arg "" "SLOW" "LIBS;PROGRAMS;LABELS" ${ARGN})
+  set(MAVLOC_TESTS_DECLARED ${MAVLOC_TESTS_DECLARED} ${name} PARENT_SCOPE)
+  # The runtime-only build (MAVLOC_RUNTIME_ONLY) has the tests of what it builds.
+  if(MAVLOC_RUNTIME_ONLY)
+    foreach(dependency IN LISTS arg_LIBS arg_PROGRAMS)
+      if(NOT TARGET ${dependency})
+        return()
+      endif()
+    endforeach()
+  endif()
   add_executable(${name} ${name}.cpp)
   target_link_libraries(${name} PRIVATE ${arg_LIBS} GTest::gtest GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
@@ -34,7 +43,6 @@ function(mavloc_test name)
   set(SLOW "${arg_SLOW}")
   configure_file(test_labels.cmake.in ${name}_labels.cmake @ONLY)
   set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake)
-  set(MAVLOC_TESTS_DECLARED ${MAVLOC_TESTS_DECLARED} ${name} PARENT_SCOPE)
 endfunction()
 
 # common/
@@ -50,7 +58,7 @@ mavloc_test(builder_test LIBS mavloc_synth PROGRAMS mavloc-build
             SLOW "^Pipeline\\.(WorkDirectoryCacheRedoesOnlyWhatChanged|ChangedCachedOutputsAreRebuiltNotReused|BadPanoramasAreRefusedByNameWhileTheOthersBuild)$")
 mavloc_test(refine_test LIBS mavloc_synth PROGRAMS mavloc-synth SLOW "^Refine\\.TinySyntheticWorldMeetsTheIssueTargets$")
 mavloc_test(tile_test LIBS mavloc_builder PROGRAMS mavloc-build mavloc-inspect)
-mavloc_test(features_test LIBS mavloc_alloc_counter mavloc_features opencv_imgcodecs LABELS realdata)
+mavloc_test(features_test LIBS mavloc_alloc_counter mavloc_features mavloc_runtime LABELS realdata)
 mavloc_test(view_simulation_test LIBS mavloc_builder)
 # runtime/
 mavloc_test(matcher_test LIBS mavloc_alloc_counter mavloc_runtime)
@@ -71,10 +79,12 @@ mavloc_test(eval_plots_test LIBS mavloc_eval PROGRAMS mavloc-eval)
 mavloc_test(seed_baseline_test LIBS mavloc_peers)
 mavloc_test(pattern_learning_test LIBS mavloc_features_tools)
 # The shipped comparison pattern is what its documented command learns.
-add_test(NAME LearnedPatternIsReproducible COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:mavloc-learn-pattern>
-  -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/brief_pattern.inc
-  -P ${CMAKE_CURRENT_SOURCE_DIR}/learned_pattern_check.cmake)
-set_tests_properties(LearnedPatternIsReproducible PROPERTIES LABELS "pattern_learning;realdata;slow" TIMEOUT 900)
+if(TARGET mavloc-learn-pattern)
+  add_test(NAME LearnedPatternIsReproducible COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:mavloc-learn-pattern>
+    -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/brief_pattern.inc
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/learned_pattern_check.cmake)
+  set_tests_properties(LearnedPatternIsReproducible PROPERTIES LABELS "pattern_learning;realdata;slow" TIMEOUT 900)
+endif()
 # the whole chain: mavloc-synth, mavloc-build, mavloc-localize, mavloc-eval
 mavloc_test(end_to_end_test LIBS mavloc_alloc_counter mavloc_synth mavloc_eval
             PROGRAMS mavloc-synth mavloc-build mavloc-localize mavloc-eval SLOW "^EndToEnd\\.")
@@ -83,8 +93,10 @@ mavloc_test(mavlink_link_test LIBS mavloc_synth mavloc_eval mavloc_runtime PROGR
             SLOW "^AutopilotLinkTest\\.")
 
 # The end-to-end test also preloads the allocation counter into mavloc-localize.
-target_compile_definitions(end_to_end_test PRIVATE
-  MAVLOC_ALLOC_COUNTER_LIB="$<TARGET_FILE:mavloc_alloc_counter>")
+if(TARGET end_to_end_test)
+  target_compile_definitions(end_to_end_test PRIVATE
+    MAVLOC_ALLOC_COUNTER_LIB="$<TARGET_FILE:mavloc_alloc_counter>")
+endif()
 
 # Every tests/*_test.cpp is declared above (a forgotten one would not run).
 file(GLOB MAVLOC_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
@@ -97,4 +109,6 @@ endforeach()
 # The fuzz targets' corpus replay (tests/fuzz/).
 add_subdirectory(fuzz)
 # The MAVLink link tests: node-mavlink, the stand-in autopilot's programs.
-include(${CMAKE_CURRENT_SOURCE_DIR}/mavlink/node_decoder.cmake)
+if(TARGET mavlink_link_test)
+  include(${CMAKE_CURRENT_SOURCE_DIR}/mavlink/node_decoder.cmake)
+endif()

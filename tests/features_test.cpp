@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <cstring>
 #include <fstream>
+#include <iterator>
 #include <random>
 #include <stdexcept>
 #include <set>
@@ -20,7 +21,6 @@
 #include <vector>
 
 #include <gtest/gtest.h>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "common/features/fast.h"
@@ -28,6 +28,7 @@
 #include "common/features/image_ops.h"
 #include "common/features/orb.h"
 #include "common/random.h"
+#include "runtime/image_decoder.h"
 #include "tests/support/alloc_counter.h"
 #include "tests/test_image.h"
 #include "tests/test_util.h"
@@ -38,6 +39,22 @@ namespace {
 using testing::TestSeed;
 
 const std::string kOxford = std::string(MAVLOC_TEST_DATA_DIR) + "/oxford/";
+
+// A grey photograph decoded by the runtime's own decoder (the photographs are
+// grey PNGs; OpenCV's imgcodecs is not among the runtime's libraries, so this
+// test runs on the cross-built runtime too). Empty if unreadable.
+cv::Mat ReadGrayPhoto(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  const std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ImageDecoder decoder;
+  ImageSize size;
+  const char* why = nullptr;
+  if (!decoder.ReadSize(bytes.data(), bytes.size(), &size, &why)) return cv::Mat();
+  cv::Mat image(size.height, size.width, CV_8U);
+  if (!decoder.DecodeGray(bytes.data(), bytes.size(), image.data, image.cols, image.rows, image.step, &why))
+    return cv::Mat();
+  return image;
+}
 
 // Noise with structure: blurred uniform noise plus random rectangles.
 cv::Mat RandomImage(std::mt19937_64& rng, int w, int h) {
@@ -434,7 +451,7 @@ std::vector<std::pair<int, int>> MutualMatches(const FeatureSet& a, const Featur
 // pattern was learned from these photographs among others, without their
 // homographies: common/features/orb.h).
 TEST(Features, RepeatableAndMatchingUnderKnownHomographies) {
-  const cv::Mat reference = cv::imread(kOxford + "boat/img1.png", cv::IMREAD_GRAYSCALE);
+  const cv::Mat reference = ReadGrayPhoto(kOxford + "boat/img1.png");
   ASSERT_FALSE(reference.empty());
   FeatureOptions fo = DefaultTileFeatureOptions();
   fo.max_keypoints = 1000;
@@ -443,7 +460,7 @@ TEST(Features, RepeatableAndMatchingUnderKnownHomographies) {
   ASSERT_GT(fx.Extract(reference, cv::Mat(), &ref), 800);
   for (int n : {3, 4}) {
     SCOPED_TRACE("img" + std::to_string(n));
-    const cv::Mat image = cv::imread(kOxford + "boat/img" + std::to_string(n) + ".png", cv::IMREAD_GRAYSCALE);
+    const cv::Mat image = ReadGrayPhoto(kOxford + "boat/img" + std::to_string(n) + ".png");
     const cv::Matx33d h = ToMatx(ReadHomography(kOxford + "boat/H1to" + std::to_string(n) + "p"));
     ASSERT_GT(fx.Extract(image, cv::Mat(), &view, &h), 800);
     // Repeatability: reference keypoints that land inside the view and
@@ -476,7 +493,7 @@ TEST(Features, RepeatableAndMatchingUnderKnownHomographies) {
 }
 
 cv::Mat ReadHalfSizeGray(const std::string& path) {
-  const cv::Mat full = cv::imread(path, cv::IMREAD_GRAYSCALE);
+  const cv::Mat full = ReadGrayPhoto(path);
   cv::Mat half;
   if (!full.empty()) cv::resize(full, half, cv::Size(), 0.5, 0.5, cv::INTER_AREA);
   return half;

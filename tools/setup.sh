@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # Installs the Debian packages mavloc needs (only the missing ones; quiet when
 # all are there) and builds the project into build/.
-#   tools/setup.sh [--bench] [--no-build] [extra cmake -D options...]
+#   tools/setup.sh [--bench | --no-install] [--no-build] [extra cmake -D options...]
 # --bench also installs the benchmark peers (OpenGV, COLMAP) for mavloc-bench
 # and tools/bench.sh; the default install (CI) does not need them.
+# --no-install only builds (tools/cross-arm64.sh, which installs its own).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BENCH_PEERS=0
+INSTALL=1
 if [ "${1:-}" = "--bench" ]; then BENCH_PEERS=1; shift; fi
+if [ "${1:-}" = "--no-install" ]; then INSTALL=0; shift; fi
 
 PACKAGES=(
   build-essential cmake pkg-config
@@ -21,6 +24,7 @@ if [ "$BENCH_PEERS" = 1 ]; then PACKAGES+=(libopengv-dev colmap); fi
 if ! command -v node >/dev/null || ! command -v npm >/dev/null; then PACKAGES+=(nodejs npm); fi
 
 missing=()
+[ "$INSTALL" = 1 ] || PACKAGES=()
 for p in "${PACKAGES[@]}"; do
   if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
     missing+=("$p")

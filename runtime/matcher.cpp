@@ -11,6 +11,15 @@
 #else
 #define MAVLOC_MATCHER_X86_SIMD 0
 #endif
+// NEON (Advanced SIMD) is part of every AArch64 CPU, so its kernel is
+// picked by the build.
+#if defined(__aarch64__) && defined(__ARM_NEON)
+#include <arm_neon.h>
+#define MAVLOC_MATCHER_NEON 1
+#else
+#define MAVLOC_MATCHER_NEON 0
+#endif
+#define MAVLOC_MATCHER_SIMD (MAVLOC_MATCHER_X86_SIMD || MAVLOC_MATCHER_NEON)
 
 namespace mavloc {
 
@@ -144,22 +153,9 @@ void ScanPopcnt(const ScanArgs& s) { ScanGeneric(s); }
 bool CpuHasPopcnt() { return true; }  // e.g. AArch64: the builtin is one instruction (cnt)
 #endif
 
-#if MAVLOC_MATCHER_X86_SIMD
-// ---- AVX-512 kernels (CPUs with VPOPCNTDQ: Ice Lake and later, Zen 4 and later) ----
-//
-// The scalar kernel above is branch bound, not popcount bound: whether a pair
-// passes the 64-bit prefilter is a coin that comes up a few % of the time, and
-// every miss costs a pipeline flush (perf put ~40% of its samples on the
-// instruction after that branch). Here eight queries, transposed to one
-// 64-bit lane each (Matcher::TransposeQueries), meet one database row at a
-// time: the full distance of all eight pairs in one popcount per word, the
-// prefilter and the "better than the fourth best" test as lane masks, and a
-// branch only when a lane enters its top four (rare once the top fours have
-// filled). Same visiting order, same strict comparisons: the matches are
-// those of the scalar kernel, bit for bit (test
-// Matcher.SimdKernelsAgreeWithThePortableOne).
-#define MAVLOC_AVX512_TARGET __attribute__((target("avx512f,avx512vpopcntdq,popcnt")))
-
+#if MAVLOC_MATCHER_SIMD
+// The arguments of the SIMD kernels (AVX-512, AVX2, NEON), which all see the
+// queries transposed: eight of them per group, one 64-bit lane each.
 struct SimdScanArgs {
   const uint64_t* lanes;  // transposed queries: [group][word][8 lanes]
   int groups, query_count;
@@ -169,7 +165,7 @@ struct SimdScanArgs {
   int32_t* top;
 };
 
-// Scalar parts both SIMD kernels share (plain code: callable from either target).
+// Scalar parts the SIMD kernels share (plain code: callable from any target).
 // The fourth-best distances of group g's lanes (0 for lanes past the queries).
 inline void LoadWorst(const SimdScanArgs& s, int q0, int lanes_valid, int64_t* worst) {
   for (int u = 0; u < 8; ++u) worst[u] = u < lanes_valid ? s.top[static_cast<size_t>(q0 + u) * 8 + 6] : 0;
@@ -185,6 +181,24 @@ inline void InsertLanes(const SimdScanArgs& s, int q0, unsigned better, const in
     worst[u] = top[6];
   }
 }
+
+#endif
+
+#if MAVLOC_MATCHER_X86_SIMD
+// ---- AVX-512 kernels (CPUs with VPOPCNTDQ: Ice Lake and later, Zen 4 and later) ----
+//
+// The scalar kernel above is branch bound, not popcount bound: whether a pair
+// passes the 64-bit prefilter is a coin that comes up a few % of the time, and
+// every miss costs a pipeline flush (perf put ~40% of its samples on the
+// instruction after that branch). Here eight queries, transposed to one
+// 64-bit lane each (Matcher::TransposeQueries), meet one database row at a
+// time: the full distance of all eight pairs in one popcount per word, the
+// prefilter and the "better than the fourth best" test as lane masks, and a
+// branch only when a lane enters its top four (rare once the top fours have
+// filled). Same visiting order, same strict comparisons: the matches are
+// those of the scalar kernel, bit for bit (test
+// Matcher.SimdKernelsAgreeWithThePortableOne).
+#define MAVLOC_AVX512_TARGET __attribute__((target("avx512f,avx512vpopcntdq,popcnt")))
 
 template <int kWords>
 MAVLOC_AVX512_TARGET void ScanAvx512Kernel(const SimdScanArgs& s) {
@@ -359,10 +373,127 @@ MAVLOC_AVX2_TARGET bool MutualAvx2(const uint64_t* lanes, int groups, int query_
 }
 
 bool CpuHasAvx2() { return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("popcnt"); }
+
+void ScanSimd(MatcherKernel kernel, const SimdScanArgs& s) {
+  if (kernel == MatcherKernel::kAvx512) ScanAvx512(s);
+  else ScanAvx2(s);
+}
+bool MutualSimd(MatcherKernel kernel, const uint64_t* lanes, int groups, int query_count, const uint8_t* row,
+                int words, int q, int d_best) {
+  return kernel == MatcherKernel::kAvx512 ? MutualAvx512(lanes, groups, query_count, row, words, q, d_best)
+                                          : MutualAvx2(lanes, groups, query_count, row, words, q, d_best);
+}
 #else
 bool CpuHasAvx512Popcount() { return false; }
 bool CpuHasAvx2() { return false; }
 #endif
+
+#if MAVLOC_MATCHER_NEON
+// ---- NEON kernel (every AArch64 CPU: the companion computers' Cortex-A72, A76, A78) ----
+//
+// The layout, visiting order and comparisons of the x86 kernels (so the
+// same matches, test Matcher.SimdKernelsAgreeWithThePortableOne): the eight
+// transposed queries of a group as four 128-bit registers of two 64-bit
+// lanes meet one database row at a time. NEON counts bits per byte (CNT);
+// the byte counts of all words are summed per byte (each at most 8 x 8 = 64)
+// and folded to one 16-bit distance per query by a widening pairwise add
+// and two pairwise adds, which leave the eight distances in one register
+// in query order.
+
+// The eight queries' distances (16-bit lanes, in query order) from the byte
+// counts of queries 0-1, 2-3, 4-5 and 6-7.
+inline uint16x8_t LaneDistances(const uint8x16_t* counts) {
+  const uint16x8_t low = vpaddq_u16(vpaddlq_u8(counts[0]), vpaddlq_u8(counts[1]));   // two halves per query 0-3
+  const uint16x8_t high = vpaddq_u16(vpaddlq_u8(counts[2]), vpaddlq_u8(counts[3]));  // two halves per query 4-7
+  return vpaddq_u16(low, high);
+}
+
+// Bit u set for each lane u of a comparison result (all ones or zero per lane).
+inline unsigned LaneBits(uint16x8_t cmp) {
+  static const uint16_t kBit[8] = {1, 2, 4, 8, 16, 32, 64, 128};
+  return vaddvq_u16(vandq_u16(cmp, vld1q_u16(kBit)));
+}
+
+// The fourth-best distances as 16-bit lanes: an unfilled top four's INT_MAX
+// becomes 65535, still above every distance (at most 512 bits).
+inline uint16x8_t WorstLanes(const int64_t* worst) {
+  uint16_t w[8];
+  for (int u = 0; u < 8; ++u) w[u] = static_cast<uint16_t>(std::min<int64_t>(worst[u], 65535));
+  return vld1q_u16(w);
+}
+
+// The byte counts of word w of the eight queries (four registers) against one row word.
+inline void AddWordCounts(const uint64x2_t* query_word, uint64_t row_word, uint8x16_t* counts) {
+  const uint64x2_t r = vdupq_n_u64(row_word);
+  for (int k = 0; k < 4; ++k)
+    counts[k] = vaddq_u8(counts[k], vcntq_u8(vreinterpretq_u8_u64(veorq_u64(query_word[k], r))));
+}
+
+template <int kWords>
+void ScanNeonKernel(const SimdScanArgs& s) {
+  const int n_words = kWords > 0 ? kWords : s.words;
+  const uint16x8_t prefilter = vdupq_n_u16(static_cast<uint16_t>(s.prefilter_bits > 0 ? s.prefilter_bits : 64));
+  for (int g = 0; g < s.groups; ++g) {
+    const int q0 = 8 * g;
+    const int lanes_valid = std::min(8, s.query_count - q0);
+    const unsigned valid = (1u << lanes_valid) - 1u;
+    const uint64_t* lg = s.lanes + static_cast<size_t>(g) * static_cast<size_t>(n_words) * 8;
+    uint64x2_t qw[kWords > 0 ? kWords : 8][4];
+    for (int w = 0; w < n_words; ++w)
+      for (int k = 0; k < 4; ++k) qw[w][k] = vld1q_u64(lg + 8 * w + 2 * k);
+    int64_t worst_init[8];
+    LoadWorst(s, q0, lanes_valid, worst_init);
+    uint16x8_t worst = WorstLanes(worst_init);
+    const uint8_t* row = s.db + static_cast<size_t>(s.db_begin) * s.db_stride;
+    for (int j = s.db_begin; j < s.db_end; ++j, row += s.db_stride) {
+      uint8x16_t counts[4] = {vdupq_n_u8(0), vdupq_n_u8(0), vdupq_n_u8(0), vdupq_n_u8(0)};
+      AddWordCounts(qw[0], Load64(row), counts);
+      const unsigned pass = LaneBits(vcleq_u16(LaneDistances(counts), prefilter)) & valid;
+      for (int w = 1; w < n_words; ++w) AddWordCounts(qw[w], Load64(row + 8 * w), counts);
+      const uint16x8_t d = LaneDistances(counts);
+      const unsigned better = LaneBits(vcltq_u16(d, worst)) & pass;
+      if (!better) continue;
+      uint16_t d16[8];
+      vst1q_u16(d16, d);
+      int64_t dist[8];
+      for (int u = 0; u < 8; ++u) dist[u] = d16[u];
+      InsertLanes(s, q0, better, dist, j, worst_init);
+      worst = WorstLanes(worst_init);
+    }
+  }
+}
+
+void ScanSimd(MatcherKernel, const SimdScanArgs& s) {
+  if (s.words == 4) ScanNeonKernel<4>(s);
+  else if (s.words == 8) ScanNeonKernel<8>(s);
+  else ScanNeonKernel<0>(s);
+}
+
+// MutualKernel over the transposed queries, eight distances per row word.
+bool MutualSimd(MatcherKernel, const uint64_t* lanes, int groups, int query_count, const uint8_t* row, int words,
+                int q, int d_best) {
+  const uint16x8_t best = vdupq_n_u16(static_cast<uint16_t>(d_best));  // d_best <= 512
+  for (int g = 0; g < groups; ++g) {
+    const int lanes_valid = std::min(8, query_count - 8 * g);
+    const unsigned valid = (1u << lanes_valid) - 1u;
+    const uint64_t* lg = lanes + static_cast<size_t>(g) * static_cast<size_t>(words) * 8;
+    uint8x16_t counts[4] = {vdupq_n_u8(0), vdupq_n_u8(0), vdupq_n_u8(0), vdupq_n_u8(0)};
+    for (int w = 0; w < words; ++w) {
+      const uint64x2_t query_word[4] = {vld1q_u64(lg + 8 * w), vld1q_u64(lg + 8 * w + 2), vld1q_u64(lg + 8 * w + 4),
+                                        vld1q_u64(lg + 8 * w + 6)};
+      AddWordCounts(query_word, Load64(row + 8 * w), counts);
+    }
+    const uint16x8_t d = LaneDistances(counts);
+    const unsigned nearer = LaneBits(vcltq_u16(d, best)) & valid;
+    const unsigned equal = LaneBits(vceqq_u16(d, best)) & valid;
+    // Ties go to the lower query index: lanes of this group below q.
+    const unsigned below = q - 8 * g >= 8 ? 0xffu : q - 8 * g <= 0 ? 0u : (1u << (q - 8 * g)) - 1u;
+    if (nearer | (equal & below)) return false;
+  }
+  return true;
+}
+#endif
+bool CpuHasNeon() { return MAVLOC_MATCHER_NEON; }
 
 }  // namespace
 
@@ -371,13 +502,14 @@ const char* MatcherKernelName(MatcherKernel kernel) {
     case MatcherKernel::kBest: return "best";
     case MatcherKernel::kAvx512: return "avx512";
     case MatcherKernel::kAvx2: return "avx2";
+    case MatcherKernel::kNeon: return "neon";
     case MatcherKernel::kPortable: return "portable";
   }
   return "unknown";
 }
 
 MatcherKernel MatcherKernelFromName(const std::string& name) {
-  for (const MatcherKernel k : {MatcherKernel::kAvx512, MatcherKernel::kAvx2, MatcherKernel::kPortable})
+  for (const MatcherKernel k : {MatcherKernel::kAvx512, MatcherKernel::kAvx2, MatcherKernel::kNeon, MatcherKernel::kPortable})
     if (name == MatcherKernelName(k)) return k;
   return MatcherKernel::kBest;
 }
@@ -410,10 +542,13 @@ Matcher::Matcher(const MatcherOptions& options) : options_(options) {
   hardware_popcount_ = CpuHasPopcnt();
   top_.resize(static_cast<size_t>(options.max_query) * kTop);
   const int words = options.descriptor_bytes / 8;
-  if (words <= 8 && options.kernel != MatcherKernel::kPortable) {
-    if (options.kernel == MatcherKernel::kBest && CpuHasAvx512Popcount()) kernel_ = MatcherKernel::kAvx512;
-    else if (options.kernel != MatcherKernel::kAvx512 && CpuHasAvx2()) kernel_ = MatcherKernel::kAvx2;
-    else if (options.kernel == MatcherKernel::kAvx512 && CpuHasAvx512Popcount()) kernel_ = MatcherKernel::kAvx512;
+  const MatcherKernel want = options.kernel;
+  if (words <= 8 && (want == MatcherKernel::kBest || want == MatcherKernel::kNeon) && CpuHasNeon()) {
+    kernel_ = MatcherKernel::kNeon;
+  } else if (words <= 8 && want != MatcherKernel::kPortable && want != MatcherKernel::kNeon) {
+    if (want == MatcherKernel::kBest && CpuHasAvx512Popcount()) kernel_ = MatcherKernel::kAvx512;
+    else if (want != MatcherKernel::kAvx512 && CpuHasAvx2()) kernel_ = MatcherKernel::kAvx2;
+    else if (want == MatcherKernel::kAvx512 && CpuHasAvx512Popcount()) kernel_ = MatcherKernel::kAvx512;
   }
   simd_ = kernel_ != MatcherKernel::kPortable;
   if (simd_) query_lanes_.assign(static_cast<size_t>((options.max_query + 7) / 8) * static_cast<size_t>(words) * 8, 0);
@@ -449,7 +584,7 @@ bool Matcher::ScanCutout(const uint8_t* query, int query_count, int query_stride
   // Database blocks of ~16 KB stay in L1 while every query passes over them;
   // streaming the whole cutout per query would be memory bound.
   const int block = std::max(1, 16384 / cutout.stride_bytes);
-#if MAVLOC_MATCHER_X86_SIMD
+#if MAVLOC_MATCHER_SIMD
   SimdScanArgs v;
   v.lanes = query_lanes_.data();
   v.groups = (query_count + 7) / 8;
@@ -464,12 +599,11 @@ bool Matcher::ScanCutout(const uint8_t* query, int query_count, int query_stride
     if (SteadyClock::now() > deadline) return false;
     s.db_begin = j0;
     s.db_end = std::min(cutout.count, j0 + block);
-#if MAVLOC_MATCHER_X86_SIMD
+#if MAVLOC_MATCHER_SIMD
     if (simd_) {
       v.db_begin = s.db_begin;
       v.db_end = s.db_end;
-      if (kernel_ == MatcherKernel::kAvx512) ScanAvx512(v);
-      else ScanAvx2(v);
+      ScanSimd(kernel_, v);
       continue;
     }
 #endif
@@ -534,13 +668,10 @@ MatchReport Matcher::Match(const uint8_t* query, int query_count, int query_stri
         const uint8_t* row = cut.data + static_cast<size_t>(best) * static_cast<size_t>(cut.stride_bytes);
         const int words = options_.descriptor_bytes / 8;
         bool mutual;
-#if MAVLOC_MATCHER_X86_SIMD
+#if MAVLOC_MATCHER_SIMD
         if (simd_)
-          mutual = kernel_ == MatcherKernel::kAvx512
-                       ? MutualAvx512(query_lanes_.data(), (query_count + 7) / 8, query_count, row, words, q,
-                                      top[0].distance)
-                       : MutualAvx2(query_lanes_.data(), (query_count + 7) / 8, query_count, row, words, q,
-                                    top[0].distance);
+          mutual = MutualSimd(kernel_, query_lanes_.data(), (query_count + 7) / 8, query_count, row, words, q,
+                              top[0].distance);
         else
 #endif
           mutual = hardware_popcount_

@@ -5,7 +5,9 @@
 // Brute-force Hamming distance (with a 64-bit prefilter, see prefilter_bits)
 // with 64-bit popcounts: eight pairs per instruction with AVX-512 VPOPCNTDQ,
 // else eight pairs per row with AVX2, else the scalar popcount instruction
-// (picked once at construction: no -march=native needed), a ratio test against the best candidate at a
+// (picked once at construction: no -march=native needed); on AArch64 eight
+// pairs per row with NEON byte counts (every AArch64 CPU has NEON, so the
+// build picks it), a ratio test against the best candidate at a
 // *different place* of the cutout (view simulation stores the same physical
 // point several times; a plain second-best test would reject exactly the
 // points that were simulated well), and an optional mutual best check.
@@ -38,13 +40,14 @@ struct DescriptorSpan {
 
 // The distance kernels; all return the same matches (tests compare them).
 enum class MatcherKernel : uint8_t {
-  kBest = 0,   // AVX-512 VPOPCNTDQ, else AVX2, else portable: what the CPU has
+  kBest = 0,   // AVX-512 VPOPCNTDQ, else AVX2, else portable: what the CPU has (NEON on AArch64)
   kAvx512,     // eight pairs per VPOPCNTQ (Ice Lake, Zen 4 and later)
   kAvx2,       // eight pairs per row in two halves, nibble-table popcounts (Haswell, Zen 1-3)
+  kNeon,       // eight pairs per row in four 128-bit registers, byte popcounts (every AArch64 CPU)
   kPortable,   // scalar POPCNT where the CPU has it (any CPU)
 };
 const char* MatcherKernelName(MatcherKernel kernel);
-// From its name ("best", "avx512", "avx2", "portable"); kBest if unknown.
+// From its name ("best", "avx512", "avx2", "neon", "portable"); kBest if unknown.
 MatcherKernel MatcherKernelFromName(const std::string& name);
 
 struct MatcherOptions {
@@ -62,7 +65,7 @@ struct MatcherOptions {
   int max_query = 4096;            // capacities, fixed at construction
   int max_db_per_cutout = 32768;
   // kBest: the fastest kernel the CPU has. A kernel the CPU lacks falls back
-  // to the next one down (kAvx512 -> kAvx2 -> kPortable).
+  // to the next one down (kAvx512 -> kAvx2 -> kPortable, kNeon -> kPortable).
   MatcherKernel kernel = MatcherKernel::kBest;
   std::string Check() const;       // empty if valid, else the reason
 };
@@ -120,13 +123,13 @@ class Matcher {
   bool ScanCutout(const uint8_t* query, int query_count, int query_stride,
                   const DescriptorSpan& cutout, SteadyClock::time_point deadline);
 
-  // The queries transposed for the AVX-512 kernel: group g of 8 queries,
+  // The queries transposed for the SIMD kernels: group g of 8 queries,
   // word w, lane u at [(g * words + w) * 8 + u].
   void TransposeQueries(const uint8_t* query, int query_count, int query_stride);
 
   MatcherOptions options_;
   bool hardware_popcount_ = false;
-  bool simd_ = false;                   // kernel_ is kAvx512 or kAvx2
+  bool simd_ = false;                   // kernel_ is kAvx512, kAvx2 or kNeon
   MatcherKernel kernel_ = MatcherKernel::kPortable;
   std::vector<Candidate> top_;          // max_query * kTop
   std::vector<uint64_t> query_lanes_;   // ceil(max_query / 8) * words * 8, when simd_

@@ -94,8 +94,8 @@ struct ProfileRange {
   X("matching and verification", int, match_max_distance_bits, 64, ProfileRange::Closed(1, 512), "bits",              \
     "absolute Hamming distance threshold")                                                                             \
   X("matching and verification", bool, match_mutual, true, ProfileRange::Any(), "", "mutual best-match check")         \
-  X("matching and verification", std::string, match_kernel, "best", ProfileRange::OneOf("best|avx512|avx2|portable"), \
-    "",                                                                                                                \
+  X("matching and verification", std::string, match_kernel, "best",                                                    \
+    ProfileRange::OneOf("best|avx512|avx2|neon|portable"), "",                                                         \
     "Hamming kernel: best (what the CPU has), or one pinned (a kernel the CPU lacks falls back to the next one "      \
     "down); all give the same matches")                                                                                \
   X("matching and verification", bool, verify_neighbourhood, true, ProfileRange::Any(), "",                           \

@@ -35,7 +35,7 @@ TEST(Matcher, AgreesWithBruteForceReference) {
   const uint64_t seed = testing::TestSeed(kSeed);
   MAVLOC_SEED_TRACE(seed);
   std::mt19937_64 rng(seed);
-  for (int bytes : {32, 64}) {
+  for (int bytes : {32, 48, 64}) {
     const int nq = 300, ndb = 2000, stride = 64;
     std::vector<uint8_t> db = RandomDescriptors(ndb, stride, &rng);
     std::vector<uint8_t> q = RandomDescriptors(nq, stride, &rng);
@@ -95,15 +95,16 @@ TEST(Matcher, AgreesWithBruteForceReference) {
 }
 
 TEST(Matcher, SimdKernelsAgreeWithThePortableOne) {
-  // The AVX-512 and AVX2 kernels must return the portable kernel's matches exactly
-  // (same candidates, same ties, same prefilter), for ORB's 32 compared bytes
-  // and the odometry's 64, query counts that do not fill a group of eight,
+  // The AVX-512, AVX2 and NEON kernels must return the portable kernel's matches
+  // exactly (same candidates, same ties, same prefilter), for ORB's 32 compared
+  // bytes, the odometry's 64 and 48 (the kernels' loop over any word count),
+  // on random descriptors and noisy copies, query counts that do not fill a group of eight,
   // several cutouts, with and without the prefilter and the mutual check.
   const uint64_t seed = testing::TestSeed(kSeed);
   MAVLOC_SEED_TRACE(seed);
   std::mt19937_64 rng(seed);
   int kernels_run = 0;
-  for (const MatcherKernel kernel : {MatcherKernel::kAvx512, MatcherKernel::kAvx2}) {
+  for (const MatcherKernel kernel : {MatcherKernel::kAvx512, MatcherKernel::kAvx2, MatcherKernel::kNeon}) {
   MatcherOptions probe;
   probe.kernel = kernel;
   if (Matcher(probe).kernel() != kernel) {
@@ -111,7 +112,7 @@ TEST(Matcher, SimdKernelsAgreeWithThePortableOne) {
     continue;
   }
   ++kernels_run;
-  for (int bytes : {32, 64})
+  for (int bytes : {32, 48, 64})
     for (int prefilter : {0, 24})
       for (bool mutual : {true, false}) {
         const int nq = 301, ndb = 700, cutouts = 3, stride = 64;

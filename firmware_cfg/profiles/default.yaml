@@ -30,7 +30,7 @@ max_matches: 4096                           # [16, 1048576] matches
 match_ratio: 0.85                           # (0, 1]
 match_max_distance_bits: 64                 # [1, 512] bits
 match_mutual: true
-match_kernel: "best"                        # best, avx512, avx2, portable
+match_kernel: "best"                        # best, avx512, avx2, neon, portable
 verify_neighbourhood: true
 verify_homography: true
 verify_homography_px: 8.0                   # > 0 px

@@ -55,8 +55,8 @@ echo "cross-arm64: configured and built in $((SECONDS - START)) s"
 command -v qemu-aarch64-static >/dev/null || { echo "cross-arm64: qemu-aarch64-static missing" >&2; exit 1; }
 echo "cross-arm64: the arm64 tests under qemu (ctest in $BUILD_DIR)"
 # All but one: the Monte Carlo covariance's statistical consistency check
-# solves thousands of EPnP subsets and takes 70 s under qemu (as long as
-# all the others), while its solvers run in the other pnp and ransac cases.
+# solves thousands of EPnP subsets, 68 of the suite's 178 s under qemu,
+# while its solvers run in the other pnp and ransac cases.
 START=$SECONDS
 (cd "$BUILD_DIR" && ctest --output-on-failure -j "$(nproc)" -E '^PoseCovariance\.AnalyticAndMonteCarloAreConsistent$')
 echo "cross-arm64: ctest under qemu in $((SECONDS - START)) s"

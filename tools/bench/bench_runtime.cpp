@@ -163,15 +163,21 @@ int RunRuntime(const Args& args) {
     FrontEnd front(camera, p, tile_features);
     Frame frame;
     std::vector<std::unique_ptr<PreparedFrame>> prepared;
+    // The front end is counted into one reused PreparedFrame, as the
+    // pipeline's ring reuses its slots; each frame is then prepared again,
+    // uncounted, into its own for the solver pass below (a fresh
+    // PreparedFrame sizes its buffers on first use).
+    PreparedFrame reused(p.max_keypoints);
     for (int i = 0;; ++i) {
       StartCountingAllocations();
       const FrameRead read = source.Next(&frame);
       const long long a_capture = StopCountingAllocations();
       if (read == FrameRead::kEnd) break;
-      prepared.push_back(std::make_unique<PreparedFrame>(p.max_keypoints));
       StartCountingAllocations();
-      front.Prepare(read, frame, prepared.back().get());
+      front.Prepare(read, frame, &reused);
       const long long a_front = StopCountingAllocations();
+      prepared.push_back(std::make_unique<PreparedFrame>(p.max_keypoints));
+      front.Prepare(read, frame, prepared.back().get());
       if (i >= 2) {  // the first frames size the reused buffers
         capture_allocs += a_capture;
         front_allocs += a_front;

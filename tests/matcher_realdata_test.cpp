@@ -349,6 +349,42 @@ INSTANTIATE_TEST_SUITE_P(BoatBark, MatcherOxford,
                            return std::string(i.param.sequence) + "_1to" + std::to_string(i.param.n);
                          });
 
+// The Notre-Dame facade photographed years apart (day, night, scaffolding,
+// crowds): img1 (database) vs imgN (query), H1toNp maps img1 to imgN. The
+// tile's default features (upright, contrast normalised): the photographs
+// are upright.
+struct MatchFloor {
+  int correct;   // verified matches within 3 px of the true homography, at least
+  double share;  // of the verified, at least
+};
+// Indexed by the query image 2..6: 85% of what the tile default features
+// verify and 7 points below their share of correct ones (measured 70/75,
+// 59/76, 22/23, 101/101, 99/104). The night pair 1->4 and the scaffolded
+// 1->3 stay below what a changed city needs (60 verified at 90%).
+constexpr MatchFloor kNotreDameFloor[7] = {{0, 0}, {0, 0}, {60, 0.86}, {50, 0.70}, {18, 0.88}, {86, 0.93}, {84, 0.88}};
+
+class MatcherNotreDame : public ::testing::TestWithParam<int> {};
+
+TEST_P(MatcherNotreDame, MatchesAcrossYearsOfChange) {
+  const int n = GetParam();
+  const std::string dir = kRealData + "ef/notredame/";
+  const cv::Mat db = ReadGray(dir + "img1.png");
+  const cv::Mat query = ReadGray(dir + "img" + std::to_string(n) + ".png");
+  const Eigen::Matrix3d a_from_b = ReadOxfordHomography(dir + "H1to" + std::to_string(n) + "p");
+  const PairMatchResult r = MatchImagePair(query, db, PairMatchOptions{});
+  const int correct = CountCorrect(r.verified, a_from_b);
+  std::printf("notredame 1->%d: %zu raw, %zu verified, %d correct (%.0f%%)\n", n, r.raw.size(), r.verified.size(),
+              correct, r.verified.empty() ? 0.0 : 100.0 * correct / r.verified.size());
+  // A floor against regressions (kNotreDameFloor), not the aim for a
+  // changed city (docs/matcher.md#accuracy-on-real-photographs).
+  EXPECT_GE(correct, kNotreDameFloor[n].correct) << "pair 1->" << n;
+  EXPECT_GE(static_cast<double>(correct), kNotreDameFloor[n].share * static_cast<double>(r.verified.size()))
+      << "pair 1->" << n;
+}
+
+INSTANTIATE_TEST_SUITE_P(Pairs, MatcherNotreDame, ::testing::Values(2, 3, 4, 5, 6),
+                         [](const ::testing::TestParamInfo<int>& i) { return "1to" + std::to_string(i.param); });
+
 // ---- determinism ---------------------------------------------------------------
 
 TEST(MatcherRealData, DeterministicEndToEnd) {

@@ -29,6 +29,21 @@ std::string BadCharacter(const std::string& line, bool last_line, int* column) {
   return {};
 }
 
+// Change of the flow-collection depth ('[' '{' minus ']' '}') over a line,
+// outside quotes and comments.
+int FlowDepthChange(const std::string& line) {
+  int depth = 0;
+  bool in_quotes = false;
+  for (const char c : line) {
+    if (c == '"') in_quotes = !in_quotes;
+    if (in_quotes) continue;
+    if (c == '#') break;
+    if (c == '[' || c == '{') ++depth;
+    if (c == ']' || c == '}') --depth;
+  }
+  return depth;
+}
+
 }  // namespace
 
 void CheckYamlText(const std::string& path) {
@@ -41,6 +56,7 @@ void CheckYamlText(const std::string& path) {
   };
   std::vector<Mapping> open;  // the mappings enclosing the current line, outermost first
   bool content_seen = false;  // a line other than the directive, the marker, a comment or blank
+  int flow_depth = 0;         // open [ ] / { } at the start of the line
   int number = 0;
   for (size_t from = 0; from < text.size();) {
     size_t to = text.find('\n', from);
@@ -75,7 +91,18 @@ void CheckYamlText(const std::string& path) {
       }
       if (c == ' ' || c == '"' || c == '\'' || c == '[' || c == '{' || c == '#') break;
     }
-    if (colon == std::string::npos) continue;  // a continuation or a flow value, not a key
+    const int depth_before = flow_depth;
+    flow_depth += FlowDepthChange(line);
+    if (flow_depth < 0) throw InputError(path, number, 1, "a ']' or '}' that closes nothing");
+    if (colon == std::string::npos) {
+      // Only a flow list's continuation may stand on a line without a key:
+      // other text there hung OpenCV 4.6's parser (" a:[4,7]" then "Roc-",
+      // found by fuzzing).
+      if (depth_before == 0)
+        throw InputError(path, number, static_cast<int>(indent) + 1,
+                         "a line that is neither 'key: value' nor inside a [ ] list");
+      continue;
+    }
     while (!open.empty() && open.back().indent > indent) open.pop_back();
     if (open.empty() || open.back().indent < indent) open.push_back(Mapping{indent, {}});
     const std::string key = line.substr(indent, colon - indent);

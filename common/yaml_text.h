@@ -8,8 +8,10 @@
 // The subset: printable ASCII, tabs, LF line ends (CR only before LF), any
 // bytes but NUL inside comments (a NUL in a comment, too, hung the parser); an optional first line "%YAML:1.0" (or another
 // version) and an optional "---" line right after it, no other directive
-// or document marker. Keys: a line's first token ending in ':' at that
-// line's indentation; its mapping is the nearest less indented key above.
+// or document marker. Every other line is a key (a line's first token
+// ending in ':' followed by a space or the line end; its mapping is the
+// nearest less indented key above) or continues a [ ] / { } flow value
+// opened on a line above (text outside both hung the parser too).
 #pragma once
 
 #include <string>

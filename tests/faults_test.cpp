@@ -512,6 +512,11 @@ TEST(FaultsFiles, CameraNumbersOutOfRangeAndDuplicatedKeysAreRefused) {
       // (found by fuzzing: it hung the parser), a control character.
       {{"image_width: 640", "image_width: 640\n---%:1\n\xee---"}, "a document marker other than one '---'"},
       {{"image_width: 640", "image_width: 6\x01" "40"}, "control character 1"},
+      // Both hung the parser too (fuzzing): NUL bytes in a comment, and a
+      // line that is neither a key nor inside a [ ] list.
+      {{"image_width: 640", std::string("image_width: 640 # a\0b", 22)}, "a NUL byte"},
+      {{"image_width: 640", "image_width: 640\n a:[4,7]\nRoc-"}, "neither 'key: value' nor inside a [ ] list"},
+      {{d, "data: [ -0.514, 0.277, 0.0004, -0.0001, 0. ] ]"}, "closes nothing"},
   };
   for (const auto& [edit, needle] : cases) {
     WriteText(path, CameraText(edit.first, edit.second));

@@ -216,7 +216,15 @@ struct ProfileRange {
   X("tracking", double, tracker_mag_noise_deg, 3.0, ProfileRange::Above(0), "deg",                                      \
     "magnetometer white noise (1 sigma); its constant bias is estimated by the filter")                               \
   X("tracking", double, tracker_mag_bias_sigma_deg, 6.0, ProfileRange::AtLeast(0), "deg",                               \
-    "prior 1-sigma of the magnetometer bias")
+    "prior 1-sigma of the magnetometer bias")                                                                          \
+  X("tracking", double, tracker_vo_step_sigma, 0.05, ProfileRange::Closed(0, 1), "",                                    \
+    "relative 1-sigma of a VO step's length beyond its own covariance (dead-reckoning growth)")                       \
+  X("tracking", double, tracker_scale_walk_per_sqrt_s, 0.01, ProfileRange::Closed(0, 1), "1/sqrt(s)",                  \
+    "relative random walk of the VO scale")                                                                            \
+  X("tracking", double, tracker_position_walk_m_per_sqrt_s, 0.05, ProfileRange::Closed(0, 10), "m/sqrt(s)",           \
+    "random walk of the position beyond the VO's")                                                                     \
+  X("tracking", double, tracker_yaw_walk_deg_per_sqrt_s, 0.1, ProfileRange::Closed(0, 10), "deg/sqrt(s)",             \
+    "random walk of the yaw beyond the VO's")
 
 struct RuntimeProfile {
 #define MAVLOC_PROFILE_MEMBER(group, type, key, value, range, unit, meaning) type key = value;

@@ -104,6 +104,10 @@ struct ProfileBindings<TrackerOptions> {
       Bind(&RuntimeProfile::tracker_init_min_baseline_m, &TrackerOptions::init_min_baseline_m),
       Bind(&RuntimeProfile::tracker_mag_noise_deg, &TrackerOptions::mag_noise_deg),
       Bind(&RuntimeProfile::tracker_mag_bias_sigma_deg, &TrackerOptions::mag_bias_sigma_deg),
+      Bind(&RuntimeProfile::tracker_vo_step_sigma, &TrackerOptions::vo_step_sigma),
+      Bind(&RuntimeProfile::tracker_scale_walk_per_sqrt_s, &TrackerOptions::scale_walk_per_sqrt_s),
+      Bind(&RuntimeProfile::tracker_position_walk_m_per_sqrt_s, &TrackerOptions::position_walk_m_per_sqrt_s),
+      Bind(&RuntimeProfile::tracker_yaw_walk_deg_per_sqrt_s, &TrackerOptions::yaw_walk_deg_per_sqrt_s),
       Bind(&RuntimeProfile::model_position_sigma_m, &TrackerOptions::model_position_sigma_m),
       Bind(&RuntimeProfile::model_yaw_sigma_deg, &TrackerOptions::model_yaw_sigma_deg),
       Bind(&RuntimeProfile::tracker_vertical_coupling, &TrackerOptions::vertical_couples_translation));

@@ -91,3 +91,7 @@ tracker_max_step_turn_deg: 120.0            # (0, 180] deg
 tracker_init_min_baseline_m: 1.5            # > 0 m
 tracker_mag_noise_deg: 3.0                  # > 0 deg
 tracker_mag_bias_sigma_deg: 6.0             # >= 0 deg
+tracker_vo_step_sigma: 0.05                 # [0, 1]
+tracker_scale_walk_per_sqrt_s: 0.01         # [0, 1] 1/sqrt(s)
+tracker_position_walk_m_per_sqrt_s: 0.05    # [0, 10] m/sqrt(s)
+tracker_yaw_walk_deg_per_sqrt_s: 0.1        # [0, 10] deg/sqrt(s)

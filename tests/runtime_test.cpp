@@ -721,6 +721,7 @@ struct RunResult {
 };
 
 TEST(RuntimeLocalizer, ZeroAllocationsFromMatchingToOutputInSteadyState) {
+  if (!alloc_counter::Available()) GTEST_SKIP() << "allocation counting is off (AddressSanitizer owns malloc)";
   const uint64_t seed = TestSeed();
   MAVLOC_SEED_TRACE(seed);
   ScratchDir dir("zero_alloc");

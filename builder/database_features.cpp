@@ -154,6 +154,7 @@ std::vector<CutoutFeatures> ReadCutoutFeatures(const std::string& path) {
   size_t at = 0;
   auto take = [&](void* dst, size_t n) {
     if (at + n > s.size()) throw InputError(path, "feature cache truncated");
+    if (n == 0) return;  // dst may be an empty vector's null data(): memcpy's arguments must not be null (UBSan)
     std::memcpy(dst, s.data() + at, n);
     at += n;
   };

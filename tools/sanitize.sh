@@ -28,6 +28,9 @@ fi
 # ctest runs the tests of the programs built (and the replays).
 LABELS=$(printf '%s\n' "${TARGETS[@]}" | sed 's/_test$//' | paste -sd'|')
 for t in tile_reader csv yaml image_decoder mavlink; do TARGETS+=("replay_$t"); done
+# The program the LearnedPatternIsReproducible check (a CMake script, no
+# test binary) runs.
+[ -z "${MAVLOC_SANITIZE_TESTS:-}" ] && TARGETS+=(mavloc-learn-pattern)
 start=$(date +%s)
 cmake --build "$BUILD_DIR" -j "$JOBS" --target "${TARGETS[@]}" >"$BUILD_DIR/build.log" 2>&1 \
   || { grep -E "error" -A3 "$BUILD_DIR/build.log" | head -40; exit 1; }
